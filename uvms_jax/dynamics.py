@@ -1,0 +1,176 @@
+"""Floating-base serial-chain dynamics of the UVMS (Featherstone's spatial algebra).
+
+Equation of motion, generalised velocity ζ = [ν; q̇] (6 + n):
+
+    M(q) ζ̇ + h(q, ζ, η, current) = τ
+
+Each body (index 0 = vehicle, i = 1..n links) carries its rigid-body inertia and
+its added mass (both 6x6 about the body origin); the bias force of a body is
+
+    p_i = v_i ×* (I_RB v_i) + v_r ×* (M_A v_r) − M_A a_flow − f_restoring − f_drag
+
+(Kirchhoff form for added mass, drag and added mass on the relative twist v_r).
+Algorithms: RNEA (inverse dynamics, bias forces), CRBA (mass matrix) and the
+articulated-body algorithm ABA (forward dynamics, O(n), no global solve). All
+functions follow the leading-component layout of `spatial` and work with or
+without trailing batch axes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import jax.numpy as jnp
+
+from . import hydro
+from . import spatial as sp
+from .types import Current, Model, State
+
+
+@dataclass
+class _Body:
+    """Per-body kinematics and inertia of one evaluation (not a pytree; lives inside one call)."""
+    R: object        # (3, 3) parent -> this frame rotation (vehicle: inertial -> body)
+    p: object        # (3,) this origin in parent coordinates (vehicle: unused)
+    v: object        # (6,) twist in body coordinates
+    c: object        # (6,) velocity-product acceleration v ×_m (S q̇) (zero for the vehicle)
+    S: object        # (6,) joint motion subspace [0; axis] (links only)
+    I: object        # (6, 6) total inertia I_RB + M_A
+    bias: object     # (6,) p_i
+    tau_f: object    # () joint friction torque (links only)
+
+
+def _body_bias(I_RB, M_A, v, vc, ac, wrench_ext, wet):
+    """p = v ×* (I_RB v) + [v_r ×* (M_A v_r) − M_A a_flow] − f_ext."""
+    bias = sp.force_cross(v, sp.matvec(I_RB, v)) - wrench_ext
+    if wet:
+        v_r = jnp.concatenate([v[:3] - vc, v[3:]])
+        # body-frame rate of the flow twist [R^T v_c; 0]:  −ω × (R^T v_c) + R^T v̇_c
+        a_flow = jnp.concatenate([-sp.cross(v[3:], vc) + ac, jnp.zeros_like(vc)])
+        bias = bias + hydro.added_mass_force(M_A, v_r, a_flow)
+    return bias
+
+
+def _bodies(model: Model, state: State, current: Current | None):
+    """Outward pass: frames, twists, inertias and bias forces of every body."""
+    veh, arm, wet = model.vehicle, model.arm, model.wet
+    g = model.gravity
+    R_IB = sp.quat_to_rot(state.quat)
+    k = R_IB[2]                                   # R^T [0,0,1]: 'down' in body coordinates
+    if current is None:
+        vc = jnp.zeros_like(state.nu[:3])
+        ac = vc
+    else:
+        vc = sp.matTvec(R_IB, current.velocity * jnp.ones_like(state.nu[:3]))
+        ac = sp.matTvec(R_IB, current.acceleration * jnp.ones_like(state.nu[:3]))
+
+    v = state.nu
+    I_RB = sp.rigid_inertia(veh.mass, veh.com, veh.inertia)
+    ext = hydro.restoring(veh.weight, veh.com, model.rho * g * veh.volume, veh.cob, k)
+    if wet:
+        nu_r = jnp.concatenate([v[:3] - vc, v[3:]])
+        ext = ext + hydro.vehicle_damping(veh.damping_linear, veh.damping_quadratic, nu_r)
+    zero6 = jnp.zeros_like(v)
+    bodies = [_Body(R=R_IB, p=None, v=v, c=zero6, S=None, I=I_RB + veh.added_mass,
+                    bias=_body_bias(I_RB, veh.added_mass, v, vc, ac, ext, wet), tau_f=None)]
+
+    for i in range(model.n_joints):
+        qi, qdi = state.q[i], state.qd[i]
+        axis = arm.axis[i] * jnp.ones_like(v[:3])
+        R = sp.matmul(arm.joint_R[i] * jnp.ones_like(R_IB), sp.axis_angle(axis, qi))
+        p = arm.joint_p[i] * jnp.ones_like(v[:3])
+        S = jnp.concatenate([jnp.zeros_like(axis), axis])
+        vJ = S * qdi[None]
+        v = sp.motion_to_child(R, p, bodies[-1].v) + vJ
+        c = sp.motion_cross(v, vJ)
+        k = sp.matTvec(R, k)
+        vc, ac = sp.matTvec(R, vc), sp.matTvec(R, ac)
+
+        I_RB = sp.rigid_inertia(arm.mass[i], arm.com[i], arm.inertia[i])
+        M_A = arm.added_mass[i]
+        ext = hydro.restoring(arm.mass[i] * g, arm.com[i], model.rho * g * arm.volume[i], arm.cob[i], k)
+        tau_f = arm.friction_viscous[i] * qdi
+        if wet:
+            v_r = jnp.concatenate([v[:3] - vc, v[3:]])
+            ext = ext + hydro.link_drag(arm.drag_linear[i], arm.drag_quadratic[i],
+                                        arm.drag_quadratic_norm[i], arm.drag_point[i], v_r)
+            tau_f = tau_f + arm.friction_coulomb[i] * jnp.tanh(qdi / model.coulomb_width)
+        bodies.append(_Body(R=R, p=p, v=v, c=c, S=S, I=I_RB + M_A,
+                            bias=_body_bias(I_RB, M_A, v, vc, ac, ext, wet), tau_f=tau_f))
+    return bodies
+
+
+def inverse_dynamics(model: Model, state: State, zeta_dot, current: Current | None = None):
+    """RNEA: τ = M ζ̇ + h for a given ζ̇ (6 + n, *b) -> (6 + n, *b)."""
+    bodies = _bodies(model, state, current)
+    a = [zeta_dot[:6]]
+    f = [sp.matvec(bodies[0].I, a[0]) + bodies[0].bias]
+    for i, b in enumerate(bodies[1:], start=1):
+        ai = sp.motion_to_child(b.R, b.p, a[-1]) + b.S * zeta_dot[5 + i][None] + b.c
+        a.append(ai)
+        f.append(sp.matvec(b.I, ai) + b.bias)
+    tau_q = [None] * model.n_joints
+    for i in range(model.n_joints, 0, -1):
+        b = bodies[i]
+        tau_q[i - 1] = sp.dot(b.S, f[i]) + b.tau_f
+        f[i - 1] = f[i - 1] + sp.force_to_parent(b.R, b.p, f[i])
+    return jnp.concatenate([f[0]] + [t[None] for t in tau_q])
+
+
+def bias_forces(model: Model, state: State, current: Current | None = None):
+    """h(q, ζ, η): Coriolis/centripetal, restoring, damping, added-mass and friction terms,
+    so that M ζ̇ + h = τ; (6 + n, *b)."""
+    return inverse_dynamics(model, state, jnp.zeros_like(state.zeta), current)
+
+
+def mass_matrix(model: Model, state: State):
+    """CRBA: whole-body mass matrix M(q) incl. added mass, (6 + n, 6 + n, *b), symmetric."""
+    bodies = _bodies(model, state, None)
+    n = model.n_joints
+    Ic = [b.I for b in bodies]
+    for i in range(n, 0, -1):
+        Ic[i - 1] = Ic[i - 1] + sp.inertia_to_parent(Ic[i], bodies[i].R, bodies[i].p)
+    zero = jnp.zeros_like(state.nu[0])
+    M = [[zero] * (6 + n) for _ in range(6 + n)]
+    for r in range(6):
+        for c in range(6):
+            M[r][c] = Ic[0][r, c]
+    for j in range(n, 0, -1):
+        F = sp.matvec(Ic[j], bodies[j].S)
+        M[5 + j][5 + j] = sp.dot(bodies[j].S, F)
+        i = j
+        while i > 0:
+            F = sp.force_to_parent(bodies[i].R, bodies[i].p, F)
+            i -= 1
+            if i > 0:
+                M[5 + i][5 + j] = M[5 + j][5 + i] = sp.dot(bodies[i].S, F)
+        for r in range(6):
+            M[r][5 + j] = M[5 + j][r] = F[r]
+    return jnp.stack([jnp.stack(row) for row in M])
+
+
+def forward_dynamics(model: Model, state: State, tau, current: Current | None = None):
+    """ABA: ζ̇ = M⁻¹ (τ − h), τ (6 + n, *b) applied as given -> ζ̇ (6 + n, *b)."""
+    bodies = _bodies(model, state, current)
+    n = model.n_joints
+    IA = [b.I for b in bodies]
+    pA = [b.bias for b in bodies]
+    U, D, u = [None] * (n + 1), [None] * (n + 1), [None] * (n + 1)
+    for i in range(n, 0, -1):
+        b = bodies[i]
+        U[i] = sp.matvec(IA[i], b.S)                       # U = I^A S
+        D[i] = sp.dot(b.S, U[i])                           # D = S^T U
+        u[i] = tau[5 + i] - b.tau_f - sp.dot(b.S, pA[i])   # u = τ − S^T p^A
+        Ia = IA[i] - sp.outer(U[i], U[i]) / D[i]           # I^a = I^A − U U^T / D
+        pa = pA[i] + sp.matvec(Ia, b.c) + U[i] * (u[i] / D[i])[None]
+        IA[i - 1] = IA[i - 1] + sp.inertia_to_parent(Ia, b.R, b.p)
+        pA[i - 1] = pA[i - 1] + sp.force_to_parent(b.R, b.p, pa)
+    a = sp.solve_spd(IA[0], tau[:6] - pA[0])               # a_0 = (I^A_0)^-1 (τ_v − p^A_0)
+    out = [a]
+    for i in range(1, n + 1):
+        b = bodies[i]
+        a_p = sp.motion_to_child(b.R, b.p, a) + b.c
+        qdd = (u[i] - sp.dot(U[i], a_p)) / D[i]
+        a = a_p + b.S * qdd[None]
+        out.append(qdd[None])
+    return jnp.concatenate(out)

@@ -1,0 +1,89 @@
+"""Time integration of the plant: RK4 and semi-implicit (symplectic) Euler, with sub-steps.
+
+The state is x = (p, quat, ζ, q) with kinematics
+
+    ṗ = R(quat) ν_1,   q̇uat = ½ quat ⊗ [0, ν_2],   q̇ = q̇,   ζ̇ = forward_dynamics(...)
+
+A control period dt is split into `substeps` plant steps of dt / substeps; τ and the
+current are held over the period (zero-order hold). The quaternion is renormalised
+after every sub-step. Every function is pure and differentiable.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from . import spatial as sp
+from .dynamics import forward_dynamics
+from .types import Current, Model, State
+
+METHODS = ("rk4", "euler")
+DEFAULT_METHOD = "rk4"
+DEFAULT_SUBSTEPS = 1
+
+
+def state_derivative(model: Model, state: State, tau, current: Current | None = None) -> State:
+    """ẋ as a `State`-shaped pytree (p -> ṗ, quat -> q̇uat, nu -> ν̇, q -> q̇, qd -> q̈)."""
+    zd = forward_dynamics(model, state, tau, current)
+    R = sp.quat_to_rot(state.quat)
+    return State(p=sp.matvec(R, state.nu[:3]), quat=sp.quat_rate(state.quat, state.nu[3:]),
+                 nu=zd[:6], q=state.qd, qd=zd[6:])
+
+
+def _axpy(h, dx: State, x: State) -> State:
+    return jax.tree_util.tree_map(lambda a, b: b + h * a, dx, x)
+
+
+def rk4_step(model: Model, state: State, tau, h, current: Current | None = None) -> State:
+    """One classical Runge–Kutta step of length h."""
+    k1 = state_derivative(model, state, tau, current)
+    k2 = state_derivative(model, _axpy(0.5 * h, k1, state), tau, current)
+    k3 = state_derivative(model, _axpy(0.5 * h, k2, state), tau, current)
+    k4 = state_derivative(model, _axpy(h, k3, state), tau, current)
+    dx = jax.tree_util.tree_map(lambda a, b, c, d: (a + 2.0 * b + 2.0 * c + d) / 6.0, k1, k2, k3, k4)
+    out = _axpy(h, dx, state)
+    return State(p=out.p, quat=sp.quat_normalize(out.quat), nu=out.nu, q=out.q, qd=out.qd)
+
+
+def euler_step(model: Model, state: State, tau, h, current: Current | None = None) -> State:
+    """Semi-implicit Euler: velocities first, then the pose with the new velocities;
+    the attitude update is the exact rotation quat ⊗ exp(h ω⁺)."""
+    zd = forward_dynamics(model, state, tau, current)
+    nu = state.nu + h * zd[:6]
+    qd = state.qd + h * zd[6:]
+    R = sp.quat_to_rot(state.quat)
+    p = state.p + h * sp.matvec(R, nu[:3])
+    quat = sp.quat_normalize(sp.quat_multiply(state.quat, sp.quat_exp(h * nu[3:])))
+    return State(p=p, quat=quat, nu=nu, q=state.q + h * qd, qd=qd)
+
+
+def step(model: Model, state: State, tau, dt, current: Current | None = None,
+         method: str = DEFAULT_METHOD, substeps: int = DEFAULT_SUBSTEPS) -> State:
+    """Advance one control period dt with `substeps` plant steps of `method` ('rk4' | 'euler').
+
+    `method` and `substeps` are static (Python values): they shape the compiled program.
+    """
+    if method not in METHODS:
+        raise ValueError(f"unknown integrator {method!r} (choose from {', '.join(METHODS)})")
+    if int(substeps) < 1:
+        raise ValueError(f"substeps must be >= 1, got {substeps}")
+    f = rk4_step if method == "rk4" else euler_step
+    h = dt / substeps
+    for _ in range(int(substeps)):
+        state = f(model, state, tau, h, current)
+    return state
+
+
+def rollout(model: Model, state: State, tau, dt, steps: int, current: Current | None = None,
+            method: str = DEFAULT_METHOD, substeps: int = DEFAULT_SUBSTEPS, record: bool = False):
+    """Open-loop `steps` control periods under a constant τ (lax.scan).
+
+    Returns the final state, and with record=True also the stacked states (leading time axis).
+    """
+    def body(x, _):
+        x = step(model, x, tau, dt, current, method, substeps)
+        return x, (x if record else None)
+
+    final, traj = jax.lax.scan(body, state, None, length=steps)
+    return (final, traj) if record else final

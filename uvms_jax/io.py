@@ -1,0 +1,359 @@
+"""Model files: presets (TOML data in `uvms_jax/presets/`) -> `Model`.
+
+A model file has four tables (SI units, body frames FRD, NED inertial frame)::
+
+    [model]    name, rho, gravity, coulomb_width
+    [vehicle]  mass, com, inertia_origin | inertia_com, weight (optional, default m g),
+               buoyancy [N] | volume [m^3], cob, added_mass (6x6 about the origin of B,
+               or a list of 6 diagonal entries given at `added_mass_point`),
+               damping_linear, damping_quadratic (6x6 or 6 diagonal entries, about the
+               origin or given at `damping_point`), tau_max (6)
+    [vehicle.thrusters] (optional)  positions (m x 3), directions (m x 3), f_min, f_max
+    [arm]      kinematics = "dh" | "urdf", base_xyz, base_rpy (frame 0 in B),
+               tool_xyz, tool_rpy (urdf only: end-effector frame in the last link)
+    [[arm.link]] one per joint, base to tip:
+        dh:   a, alpha, d, theta_offset       (standard DH, θ_i = q_i + theta_offset;
+              link data in DH frame i, points measured from origin i−1, as Simurv)
+        urdf: origin_xyz, origin_rpy, axis    (joint origin in the parent link frame)
+        mass, com, inertia (3x3 or 3 diagonal, about the COM), volume, cob,
+        added_mass_linear (3), added_mass_angular (3) (diagonal, at the COM, link axes)
+        or added_mass (6x6 about the link origin), drag_linear (3), drag_quadratic (3),
+        drag_quadratic_norm, drag_point (default: the COM), friction_viscous,
+        friction_coulomb, tau_max, q0
+
+Every error is a `ModelError` with one line naming the file, table and field.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from importlib import resources
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+
+from .types import Actuators, Arm, Model, Vehicle
+
+PRESETS = ("phoenix_smart3s", "romeo_maris", "bluerov2_heavy_alpha5")
+DEFAULT_PRESET = "phoenix_smart3s"
+
+
+class ModelError(ValueError):
+    """A model file or preset that cannot be turned into a physical model."""
+
+
+# --- small numpy helpers (load time only) ---------------------------------------
+
+def _skew(a):
+    return np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]], dtype=float)
+
+
+def _rpy(rpy):
+    r, p, y = rpy
+    cx, sx, cy, sy, cz, sz = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    Rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
+    Ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+    Rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
+    return Rz @ Ry @ Rx
+
+
+def _rot_x(a):
+    return _rpy((a, 0.0, 0.0))
+
+
+def _rot_z(a):
+    return _rpy((0.0, 0.0, a))
+
+
+def shift_spatial(I6, R, p):
+    """6x6 inertia-like matrix given at a frame (R, p) relative to the target frame ->
+    about the target origin, target axes (X^T I X, Fossen order)."""
+    X = np.zeros((6, 6))
+    X[:3, :3] = R.T
+    X[:3, 3:] = -R.T @ _skew(p)
+    X[3:, 3:] = R.T
+    return X.T @ I6 @ X
+
+
+class _Table:
+    """Typed access to one TOML table, with errors that name the field."""
+
+    def __init__(self, data, where):
+        if not isinstance(data, dict):
+            raise ModelError(f"{where}: expected a table")
+        self.data, self.where = data, where
+
+    def has(self, key):
+        return key in self.data
+
+    def _fail(self, key, msg):
+        raise ModelError(f"{self.where}.{key}: {msg}")
+
+    def number(self, key, default=None, positive=False, nonneg=False):
+        if key not in self.data:
+            if default is None:
+                self._fail(key, "missing")
+            return float(default)
+        x = self.data[key]
+        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+            self._fail(key, f"expected a finite number, got {x!r}")
+        if positive and not x > 0:
+            self._fail(key, f"must be > 0, got {x!r}")
+        if nonneg and x < 0:
+            self._fail(key, f"must be >= 0, got {x!r}")
+        return float(x)
+
+    def array(self, key, shapes, default=None, nonneg=False):
+        """An array of one of `shapes` (tuples); a scalar fills a vector shape."""
+        if key not in self.data:
+            if default is None:
+                self._fail(key, "missing")
+            return np.array(default, dtype=float)
+        try:
+            a = np.array(self.data[key], dtype=float)
+        except (TypeError, ValueError):
+            self._fail(key, "expected a number or a list of numbers")
+        if a.ndim == 0 and any(len(s) == 1 for s in shapes):
+            a = np.full(next(s for s in shapes if len(s) == 1), float(a))
+        if a.shape not in [tuple(s) for s in shapes]:
+            want = " or ".join("x".join(map(str, s)) for s in shapes)
+            self._fail(key, f"expected shape {want}, got {'x'.join(map(str, a.shape)) or 'scalar'}")
+        if not np.all(np.isfinite(a)):
+            self._fail(key, "contains a non-finite value")
+        if nonneg and np.any(a < 0):
+            self._fail(key, "entries must be >= 0")
+        return a
+
+    def matrix6(self, key, default_zero=True):
+        a = self.array(key, [(6,), (6, 6)], default=np.zeros(6) if default_zero else None)
+        return np.diag(a) if a.ndim == 1 else a
+
+    def inertia(self, key):
+        a = self.array(key, [(3,), (3, 3)])
+        I = np.diag(a) if a.ndim == 1 else a
+        _check_inertia(I, f"{self.where}.{key}")
+        return I
+
+
+def _check_inertia(I, where):
+    if not np.allclose(I, I.T, rtol=1e-9, atol=1e-12):
+        raise ModelError(f"{where}: inertia must be symmetric")
+    ev = np.linalg.eigvalsh(I)
+    if ev[0] <= 0:
+        raise ModelError(f"{where}: inertia must be positive definite (eigenvalues {ev.round(6).tolist()})")
+    s = np.sort(ev)
+    if s[0] + s[1] < s[2] * (1 - 1e-9):
+        raise ModelError(f"{where}: principal moments {s.round(6).tolist()} violate the triangle inequality")
+
+
+def _check_spd(M, where, allow_zero=True):
+    if not np.allclose(M, M.T, rtol=1e-6, atol=1e-9):
+        raise ModelError(f"{where}: must be symmetric")
+    ev = np.linalg.eigvalsh(M)
+    if ev[0] < -1e-9 * max(1.0, abs(ev[-1])) or (not allow_zero and ev[0] <= 0):
+        raise ModelError(f"{where}: must be positive semi-definite (smallest eigenvalue {ev[0]:.4g})")
+
+
+# --- model building -------------------------------------------------------------
+
+def build_model(spec: dict, source: str = "model") -> Model:
+    """A `Model` from a parsed model file (a dict as `tomllib` returns it)."""
+    top = _Table(spec, source)
+    for key in spec:
+        if key not in ("model", "vehicle", "arm", "notes"):
+            raise ModelError(f"{source}: unknown table [{key}] (expected model, vehicle, arm, notes)")
+    m = _Table(spec.get("model", {}), f"{source}: [model]")
+    rho = m.number("rho", 1000.0, positive=True)
+    gravity = m.number("gravity", 9.81, nonneg=True)
+    coulomb_width = m.number("coulomb_width", 0.01, positive=True)
+    name = str(spec.get("model", {}).get("name", Path(source).stem))
+    if not top.has("vehicle"):
+        raise ModelError(f"{source}: missing table [vehicle]")
+    vehicle, tau_v, allocation, f_min, f_max = _build_vehicle(_Table(spec["vehicle"], f"{source}: [vehicle]"),
+                                                              rho, gravity)
+    arm, tau_q = _build_arm(spec.get("arm", {}), source)
+    n = arm.mass.shape[0]
+    actuators = Actuators(tau_max=jnp.asarray(np.concatenate([tau_v, tau_q])),
+                          allocation=jnp.asarray(allocation), f_min=jnp.asarray(f_min),
+                          f_max=jnp.asarray(f_max))
+    return Model(vehicle=vehicle, arm=arm, actuators=actuators, rho=jnp.asarray(rho),
+                 gravity=jnp.asarray(gravity), coulomb_width=jnp.asarray(coulomb_width),
+                 name=name, n_joints=n, wet=True)
+
+
+def _build_vehicle(t: _Table, rho, gravity):
+    mass = t.number("mass", positive=True)
+    com = t.array("com", [(3,)], default=np.zeros(3))
+    if t.has("inertia_com") == t.has("inertia_origin"):
+        raise ModelError(f"{t.where}: give exactly one of inertia_com, inertia_origin")
+    if t.has("inertia_com"):
+        I_c = t.inertia("inertia_com")
+    else:
+        I_o = t.inertia("inertia_origin")
+        S = _skew(com)
+        I_c = I_o + mass * S @ S          # parallel axes: I_o = I_c − m S(r_g)^2
+        _check_inertia(I_c, f"{t.where}.inertia_origin (about the COM)")
+    weight = t.number("weight", mass * gravity, nonneg=True)
+    if t.has("buoyancy") and t.has("volume"):
+        raise ModelError(f"{t.where}: give buoyancy or volume, not both")
+    if t.has("volume"):
+        volume = t.number("volume", nonneg=True)
+    else:
+        buoy = t.number("buoyancy", 0.0, nonneg=True)
+        volume = buoy / (rho * gravity) if gravity > 0 else 0.0
+    cob = t.array("cob", [(3,)], default=np.zeros(3))
+
+    def at_point(key, point_key):
+        M = t.matrix6(key)
+        if t.has(point_key):
+            p = t.array(point_key, [(3,)])
+            M = shift_spatial(M, np.eye(3), p)
+        _check_spd(0.5 * (M + M.T) if key != "added_mass" else M, f"{t.where}.{key}")
+        return M
+
+    M_A = at_point("added_mass", "added_mass_point")
+    D_L = at_point("damping_linear", "damping_point")
+    D_Q = t.matrix6("damping_quadratic")
+    if t.has("damping_point"):
+        D_Q = shift_spatial(D_Q, np.eye(3), t.array("damping_point", [(3,)]))
+    tau_v = t.array("tau_max", [(6,)], default=np.full(6, np.inf))
+    if np.any(tau_v <= 0):
+        raise ModelError(f"{t.where}.tau_max: entries must be > 0")
+
+    allocation, f_min, f_max = np.zeros((6, 0)), np.zeros(0), np.zeros(0)
+    if t.has("thrusters"):
+        th = _Table(t.data["thrusters"], f"{t.where}.thrusters")
+        pos = th.array("positions", [(len(th.data.get("positions", [])), 3)])
+        m_thr = pos.shape[0]
+        if m_thr == 0:
+            raise ModelError(f"{th.where}.positions: needs at least one thruster")
+        dirs = th.array("directions", [(m_thr, 3)])
+        norms = np.linalg.norm(dirs, axis=1)
+        if np.any(norms <= 0):
+            raise ModelError(f"{th.where}.directions: zero direction vector")
+        dirs = dirs / norms[:, None]
+        allocation = np.concatenate([dirs.T, np.cross(pos, dirs).T], axis=0)   # column j: [d_j; r_j × d_j]
+        f_min = th.array("f_min", [(m_thr,)])
+        f_max = th.array("f_max", [(m_thr,)])
+        if np.any(f_min >= f_max):
+            raise ModelError(f"{th.where}: f_min must be < f_max for every thruster")
+    vehicle = Vehicle(mass=jnp.asarray(mass), com=jnp.asarray(com), inertia=jnp.asarray(I_c),
+                      added_mass=jnp.asarray(M_A), damping_linear=jnp.asarray(D_L),
+                      damping_quadratic=jnp.asarray(D_Q), weight=jnp.asarray(weight),
+                      volume=jnp.asarray(volume), cob=jnp.asarray(cob))
+    return vehicle, tau_v, allocation, f_min, f_max
+
+
+def _build_arm(arm_spec, source):
+    t = _Table(arm_spec, f"{source}: [arm]")
+    kin = arm_spec.get("kinematics", "dh")
+    if kin not in ("dh", "urdf"):
+        raise ModelError(f"{t.where}.kinematics: unknown kinematics {kin!r} (expected 'dh' or 'urdf')")
+    links = arm_spec.get("link", [])
+    if not isinstance(links, list):
+        raise ModelError(f"{t.where}.link: expected an array of tables [[arm.link]]")
+    base_R = _rpy(t.array("base_rpy", [(3,)], default=np.zeros(3)))
+    base_p = t.array("base_xyz", [(3,)], default=np.zeros(3))
+    rows = {k: [] for k in ("joint_R", "joint_p", "axis", "mass", "com", "inertia", "volume", "cob",
+                            "added_mass", "drag_linear", "drag_quadratic", "drag_quadratic_norm",
+                            "drag_point", "friction_viscous", "friction_coulomb")}
+    tau_q = []
+    prev_R, prev_p = base_R, base_p          # fixed part before the next joint's rotation
+    for i, spec in enumerate(links):
+        L = _Table(spec, f"{t.where}.link[{i}]")
+        if kin == "dh":
+            a, alpha = L.number("a", 0.0), L.number("alpha", 0.0)
+            d, off = L.number("d", 0.0), L.number("theta_offset", 0.0)
+            jR, jp, axis = prev_R @ _rot_z(off), prev_p, np.array([0.0, 0.0, 1.0])
+            R_li = _rot_x(alpha)                   # DH frame i axes in link-frame coordinates
+            prev_R, prev_p = R_li, np.array([a, 0.0, d])
+        else:
+            jR = _rpy(L.array("origin_rpy", [(3,)], default=np.zeros(3)))
+            jp = L.array("origin_xyz", [(3,)], default=np.zeros(3))
+            if i == 0:
+                jR, jp = base_R @ jR, base_p + base_R @ jp
+            axis = L.array("axis", [(3,)], default=[0.0, 0.0, 1.0])
+            nrm = np.linalg.norm(axis)
+            if nrm <= 0:
+                L._fail("axis", "zero axis")
+            axis = axis / nrm
+            R_li = np.eye(3)
+        mass = L.number("mass", positive=True)
+        com = R_li @ L.array("com", [(3,)])
+        I = R_li @ L.inertia("inertia") @ R_li.T
+        vol = L.number("volume", 0.0, nonneg=True)
+        cob = R_li @ L.array("cob", [(3,)], default=L.data.get("com", np.zeros(3)))
+        if L.has("added_mass"):
+            M_A = L.matrix6("added_mass")
+        else:
+            A6 = np.diag(np.concatenate([L.array("added_mass_linear", [(3,)], default=np.zeros(3), nonneg=True),
+                                         L.array("added_mass_angular", [(3,)], default=np.zeros(3), nonneg=True)]))
+            M_A = shift_spatial(A6, R_li, com)
+        _check_spd(M_A, f"{L.where}.added_mass")
+        rows["joint_R"].append(jR)
+        rows["joint_p"].append(jp)
+        rows["axis"].append(axis)
+        rows["mass"].append(mass)
+        rows["com"].append(com)
+        rows["inertia"].append(I)
+        rows["volume"].append(vol)
+        rows["cob"].append(cob)
+        rows["added_mass"].append(M_A)
+        rows["drag_linear"].append(np.abs(R_li) @ L.array("drag_linear", [(3,)], default=np.zeros(3), nonneg=True))
+        rows["drag_quadratic"].append(np.abs(R_li) @ L.array("drag_quadratic", [(3,)], default=np.zeros(3), nonneg=True))
+        rows["drag_quadratic_norm"].append(L.number("drag_quadratic_norm", 0.0, nonneg=True))
+        rows["drag_point"].append(R_li @ L.array("drag_point", [(3,)], default=L.data.get("com", np.zeros(3))))
+        rows["friction_viscous"].append(L.number("friction_viscous", 0.0, nonneg=True))
+        rows["friction_coulomb"].append(L.number("friction_coulomb", 0.0, nonneg=True))
+        tau_q.append(L.number("tau_max", math.inf, positive=True))
+    if kin == "dh":
+        tool_R, tool_p = prev_R, prev_p
+    else:
+        tool_R = _rpy(t.array("tool_rpy", [(3,)], default=np.zeros(3)))
+        tool_p = t.array("tool_xyz", [(3,)], default=np.zeros(3))
+    n = len(links)
+    shapes = {"joint_R": (0, 3, 3), "joint_p": (0, 3), "axis": (0, 3), "mass": (0,), "com": (0, 3),
+              "inertia": (0, 3, 3), "volume": (0,), "cob": (0, 3), "added_mass": (0, 6, 6),
+              "drag_linear": (0, 3), "drag_quadratic": (0, 3), "drag_quadratic_norm": (0,),
+              "drag_point": (0, 3), "friction_viscous": (0,), "friction_coulomb": (0,)}
+    leaves = {k: jnp.asarray(np.array(v, dtype=float) if n else np.zeros(shapes[k])) for k, v in rows.items()}
+    arm = Arm(**leaves, tool_R=jnp.asarray(tool_R), tool_p=jnp.asarray(tool_p))
+    return arm, np.array(tau_q, dtype=float)
+
+
+def q0_of(spec: dict):
+    """Initial joint angles [rad] named by the model file (`q0` per link, default 0)."""
+    return np.array([float(l.get("q0", 0.0)) for l in spec.get("arm", {}).get("link", [])])
+
+
+# --- loading --------------------------------------------------------------------
+
+def read_toml(path) -> dict:
+    path = Path(path)
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except FileNotFoundError:
+        raise ModelError(f"{path}: no such file") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ModelError(f"{path}: malformed TOML ({e})") from None
+
+
+def preset_spec(name: str) -> dict:
+    """The parsed data file of a preset."""
+    if name not in PRESETS:
+        raise ModelError(f"unknown preset {name!r} (choose from {', '.join(PRESETS)})")
+    text = resources.files("uvms_jax.presets").joinpath(f"{name}.toml").read_text()
+    return tomllib.loads(text)
+
+
+def load_preset(name: str = DEFAULT_PRESET) -> Model:
+    """One of the shipped models: phoenix_smart3s (default), romeo_maris, bluerov2_heavy_alpha5."""
+    return build_model(preset_spec(name), source=f"preset {name}")
+
+
+def load_model_file(path) -> Model:
+    """A model from a TOML model file (the preset format)."""
+    return build_model(read_toml(path), source=str(path))

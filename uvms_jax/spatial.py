@@ -1,0 +1,247 @@
+"""Small-vector algebra in the *leading-component* layout.
+
+Every function here takes arrays whose **leading** axes are the mathematical
+components (a 3-vector has shape ``(3, *batch)``, a 3x3 matrix ``(3, 3, *batch)``,
+a 6x6 spatial inertia ``(6, 6, *batch)``) and treats any **trailing** axes as a
+batch. Products are written out as sums of elementwise products, never as
+``@``/``einsum``: under XLA on CPU that turns a batch of tiny matrix products into
+a few fused elementwise loops over the batch, which is what makes thousands of
+plant steps per millisecond possible. With no trailing axes the same code is the
+plain single-sample maths (the public contract), and ``jax.vmap`` works on it too.
+
+Conventions: quaternions are scalar first ``[w, x, y, z]`` and map body to
+inertial; Euler angles are ``R = Rz(psi) Ry(theta) Rx(phi)``; spatial vectors are
+in Fossen order, linear part first: motion ``[v; omega]``, force ``[F; M]``.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+
+# --- vectors and 3x3 matrices ------------------------------------------------
+
+def dot(a, b):
+    """a . b for (k, *b) vectors -> (*b)."""
+    return sum(a[i] * b[i] for i in range(a.shape[0]))
+
+
+def cross(a, b):
+    """a x b for (3, *b) vectors."""
+    return jnp.stack([a[1] * b[2] - a[2] * b[1],
+                      a[2] * b[0] - a[0] * b[2],
+                      a[0] * b[1] - a[1] * b[0]])
+
+
+def skew(a):
+    """S(a), so that S(a) b = a x b; (3, *b) -> (3, 3, *b)."""
+    z = jnp.zeros_like(a[0])
+    return jnp.stack([jnp.stack([z, -a[2], a[1]]),
+                      jnp.stack([a[2], z, -a[0]]),
+                      jnp.stack([-a[1], a[0], z])])
+
+
+def matvec(A, x):
+    """A x for A (m, k, *b), x (k, *b) -> (m, *b)."""
+    return sum(A[:, j] * x[j][None] for j in range(A.shape[1]))
+
+
+def matTvec(A, x):
+    """A^T x for A (k, m, *b), x (k, *b) -> (m, *b)."""
+    return sum(A[j] * x[j][None] for j in range(A.shape[0]))
+
+
+def matmul(A, B):
+    """A B for A (m, k, *b), B (k, n, *b) -> (m, n, *b)."""
+    return sum(A[:, j][:, None] * B[j][None] for j in range(A.shape[1]))
+
+
+def transpose(A):
+    """A^T for A (m, n, *b)."""
+    return jnp.swapaxes(A, 0, 1)
+
+
+def outer(a, b):
+    """a b^T for a (m, *b), b (n, *b) -> (m, n, *b)."""
+    return a[:, None] * b[None]
+
+
+def eye_like(x, n):
+    """Identity (n, n, *b) with the dtype and trailing shape of x[0]."""
+    one = jnp.ones_like(x[0])
+    z = jnp.zeros_like(x[0])
+    return jnp.stack([jnp.stack([one if i == j else z for j in range(n)]) for i in range(n)])
+
+
+def block(A, B, C, D):
+    """[[A, B], [C, D]] from four (3, 3, *b) blocks -> (6, 6, *b)."""
+    return jnp.concatenate([jnp.concatenate([A, B], axis=1),
+                            jnp.concatenate([C, D], axis=1)], axis=0)
+
+
+# --- rotations ----------------------------------------------------------------
+
+def axis_angle(axis, angle):
+    """Rodrigues: R = I + sin(q) S(a) + (1 - cos(q)) S(a)^2 for a unit axis a (3, *b)."""
+    s, c = jnp.sin(angle), jnp.cos(angle)
+    S = skew(axis * jnp.ones_like(angle)[None])
+    return eye_like(S[0], 3) + s * S + (1.0 - c) * matmul(S, S)
+
+
+def rot_x(a):
+    c, s, o, z = jnp.cos(a), jnp.sin(a), jnp.ones_like(a), jnp.zeros_like(a)
+    return jnp.stack([jnp.stack([o, z, z]), jnp.stack([z, c, -s]), jnp.stack([z, s, c])])
+
+
+def rot_y(a):
+    c, s, o, z = jnp.cos(a), jnp.sin(a), jnp.ones_like(a), jnp.zeros_like(a)
+    return jnp.stack([jnp.stack([c, z, s]), jnp.stack([z, o, z]), jnp.stack([-s, z, c])])
+
+
+def rot_z(a):
+    c, s, o, z = jnp.cos(a), jnp.sin(a), jnp.ones_like(a), jnp.zeros_like(a)
+    return jnp.stack([jnp.stack([c, -s, z]), jnp.stack([s, c, z]), jnp.stack([z, z, o])])
+
+
+def rpy_to_rot(rpy):
+    """URDF / Fossen zyx Euler: R = Rz(yaw) Ry(pitch) Rx(roll); rpy (3, *b)."""
+    return matmul(rot_z(rpy[2]), matmul(rot_y(rpy[1]), rot_x(rpy[0])))
+
+
+def quat_to_rot(quat):
+    """Body-to-inertial rotation from a unit quaternion [w, x, y, z] (4, *b) -> (3, 3, *b)."""
+    w, x, y, z = quat[0], quat[1], quat[2], quat[3]
+    return jnp.stack([
+        jnp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)]),
+        jnp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)]),
+        jnp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]),
+    ])
+
+
+def quat_multiply(a, b):
+    """Hamilton product a ⊗ b of scalar-first quaternions (4, *b)."""
+    aw, av = a[0], a[1:]
+    bw, bv = b[0], b[1:]
+    w = aw * bw - dot(av, bv)
+    v = aw * bv + bw * av + cross(av, bv)
+    return jnp.concatenate([w[None], v])
+
+
+def quat_rate(quat, omega):
+    """q̇ = ½ q ⊗ [0, ω] for body angular velocity ω (3, *b)."""
+    zero = jnp.zeros_like(omega[:1])
+    return 0.5 * quat_multiply(quat, jnp.concatenate([zero, omega]))
+
+
+def quat_exp(phi):
+    """exp of a rotation vector phi (3, *b): [cos|φ|/2, sin(|φ|/2) φ/|φ|], smooth at 0."""
+    theta2 = dot(phi, phi)
+    small = theta2 < 1e-12
+    theta = jnp.sqrt(jnp.where(small, 1.0, theta2))
+    half = 0.5 * theta
+    # sin(θ/2)/θ, with its Taylor series near 0 (double-where keeps gradients finite)
+    k = jnp.where(small, 0.5 - theta2 / 48.0, jnp.sin(half) / theta)
+    w = jnp.where(small, 1.0 - theta2 / 8.0, jnp.cos(half))
+    return jnp.concatenate([w[None], k[None] * phi])
+
+
+def quat_normalize(quat):
+    return quat / jnp.sqrt(dot(quat, quat))[None]
+
+
+def euler_to_quat(rpy):
+    """[phi, theta, psi] (zyx Euler) -> unit quaternion [w, x, y, z]."""
+    hr, hp, hy = 0.5 * rpy[0], 0.5 * rpy[1], 0.5 * rpy[2]
+    cr, sr, cp, sp, cy, sy = jnp.cos(hr), jnp.sin(hr), jnp.cos(hp), jnp.sin(hp), jnp.cos(hy), jnp.sin(hy)
+    return jnp.stack([cr * cp * cy + sr * sp * sy,
+                      sr * cp * cy - cr * sp * sy,
+                      cr * sp * cy + sr * cp * sy,
+                      cr * cp * sy - sr * sp * cy])
+
+
+def quat_to_euler(quat):
+    """Unit quaternion -> [phi, theta, psi] (zyx Euler, theta in [-pi/2, pi/2])."""
+    w, x, y, z = quat[0], quat[1], quat[2], quat[3]
+    phi = jnp.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    theta = jnp.arcsin(jnp.clip(2 * (w * y - z * x), -1.0, 1.0))
+    psi = jnp.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return jnp.stack([phi, theta, psi])
+
+
+# --- spatial (6-D) algebra, Fossen order [linear; angular] ----------------------
+
+def motion_cross(v, m):
+    """v ×_m m for motion vectors (6, *b): [ω × m_v + v × m_ω; ω × m_ω]."""
+    lin, ang = v[:3], v[3:]
+    return jnp.concatenate([cross(ang, m[:3]) + cross(lin, m[3:]), cross(ang, m[3:])])
+
+
+def force_cross(v, f):
+    """v ×* f for motion v and force f (6, *b): [ω × F; ω × M + v × F].
+
+    With f = M v this is Fossen's Kirchhoff-form Coriolis C(v) v for any mass matrix M.
+    """
+    lin, ang = v[:3], v[3:]
+    return jnp.concatenate([cross(ang, f[:3]), cross(ang, f[3:]) + cross(lin, f[:3])])
+
+
+def rigid_inertia(mass, com, inertia_com):
+    """6x6 spatial inertia about the frame origin (Fossen's M_RB) from the mass, the COM (3,)
+    and the inertia about the COM (3, 3), all in that frame:
+
+        M_RB = [[m I, -m S(c)], [m S(c), I_c - m S(c)^2]]
+    """
+    S = skew(com)
+    mI = mass * eye_like(com, 3)
+    return block(mI, -mass * S, mass * S, inertia_com - mass * matmul(S, S))
+
+
+def inertia_to_parent(I, R, p):
+    """Express a 6x6 spatial inertia given in a child frame in its parent frame.
+
+    The child frame sits at p (3,) with orientation R (3, 3) in parent coordinates.
+    Equal to X^T I X with X = [[R^T, -R^T S(p)], [0, R^T]] (parent motion -> child
+    motion), computed blockwise: rotate, then shift the reference point by p.
+    """
+    A, Bc, C = I[:3, :3], I[:3, 3:], I[3:, 3:]
+    Rt = transpose(R)
+    A1 = matmul(R, matmul(A, Rt))
+    B1 = matmul(R, matmul(Bc, Rt))
+    C1 = matmul(R, matmul(C, Rt))
+    S = skew(p)
+    AS = matmul(A1, S)
+    B2 = B1 - AS                                   # B' - A' S(p)
+    SB = matmul(S, B1)
+    C2 = C1 + SB + transpose(SB) - matmul(S, AS)   # C' + S B' - B'^T S - S A' S  ((S B')^T = -B'^T S)
+    return block(A1, B2, transpose(B2), C2)
+
+
+def motion_to_child(R, p, m):
+    """Parent-coordinates motion vector -> child coordinates: [R^T (v + ω × p); R^T ω]."""
+    return jnp.concatenate([matTvec(R, m[:3] + cross(m[3:], p)), matTvec(R, m[3:])])
+
+
+def force_to_parent(R, p, f):
+    """Child-coordinates force -> parent coordinates: [R F; p × (R F) + R M]."""
+    F = matvec(R, f[:3])
+    return jnp.concatenate([F, cross(p, F) + matvec(R, f[3:])])
+
+
+def solve_spd(A, b):
+    """Solve A x = b for a small symmetric positive-definite A (k, k, *b) by an unrolled
+    Cholesky factorisation (elementwise over the batch)."""
+    k = A.shape[0]
+    L = [[None] * k for _ in range(k)]
+    for j in range(k):
+        s = A[j, j] - sum(L[j][m] * L[j][m] for m in range(j))
+        L[j][j] = jnp.sqrt(s)
+        inv = 1.0 / L[j][j]
+        for i in range(j + 1, k):
+            L[i][j] = (A[i, j] - sum(L[i][m] * L[j][m] for m in range(j))) * inv
+    y = [None] * k
+    for i in range(k):
+        y[i] = (b[i] - sum(L[i][m] * y[m] for m in range(i))) / L[i][i]
+    x = [None] * k
+    for i in reversed(range(k)):
+        x[i] = (y[i] - sum(L[m][i] * x[m] for m in range(i + 1, k))) / L[i][i]
+    return jnp.stack(x)
