@@ -36,12 +36,24 @@ def _axpy(h, dx: State, x: State) -> State:
 
 
 def rk4_step(model: Model, state: State, tau, h, current: Current | None = None) -> State:
-    """One classical Runge–Kutta step of length h."""
-    k1 = state_derivative(model, state, tau, current)
-    k2 = state_derivative(model, _axpy(0.5 * h, k1, state), tau, current)
-    k3 = state_derivative(model, _axpy(0.5 * h, k2, state), tau, current)
-    k4 = state_derivative(model, _axpy(h, k3, state), tau, current)
-    dx = jax.tree_util.tree_map(lambda a, b, c, d: (a + 2.0 * b + 2.0 * c + d) / 6.0, k1, k2, k3, k4)
+    """One classical Runge–Kutta step of length h.
+
+    The four stages  k_s = f(x + c_s h k_{s-1}),  x⁺ = x + h Σ b_s k_s  with
+    c = (0, ½, ½, 1), b = (1, 2, 2, 1)/6 run as a `lax.scan` over the stages, so the
+    compiled program holds one copy of the dynamics instead of four (compile time).
+    """
+    dtype = state.nu.dtype
+    c = jnp.array([0.0, 0.5, 0.5, 1.0], dtype)
+    b = jnp.array([1.0, 2.0, 2.0, 1.0], dtype) / 6.0
+
+    def stage(carry, cb):
+        acc, k_prev = carry
+        c_s, b_s = cb
+        k = state_derivative(model, _axpy(c_s * h, k_prev, state), tau, current)
+        return (_axpy(b_s, k, acc), k), None
+
+    zero = jax.tree_util.tree_map(jnp.zeros_like, state)
+    (dx, _), _ = jax.lax.scan(stage, (zero, zero), (c, b))
     out = _axpy(h, dx, state)
     return State(p=out.p, quat=sp.quat_normalize(out.quat), nu=out.nu, q=out.q, qd=out.qd)
 

@@ -285,8 +285,8 @@ def _build_arm(arm_spec, source):
         I = R_li @ L.inertia("inertia") @ R_li.T
         vol = L.number("volume", 0.0, nonneg=True)
         cob = R_li @ L.array("cob", [(3,)], default=L.data.get("com", np.zeros(3)))
-        if L.has("added_mass"):
-            M_A = L.matrix6("added_mass")
+        if L.has("added_mass"):   # 6x6 about the link origin (dh: in DH frame i axes)
+            M_A = shift_spatial(L.matrix6("added_mass"), R_li, np.zeros(3))
         else:
             A6 = np.diag(np.concatenate([L.array("added_mass_linear", [(3,)], default=np.zeros(3), nonneg=True),
                                          L.array("added_mass_angular", [(3,)], default=np.zeros(3), nonneg=True)]))

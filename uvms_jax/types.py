@@ -200,3 +200,11 @@ def vehicle_mass_matrix(model: Model):
     """M_v = M_RB + M_A of the vehicle alone, about the origin of B (6, 6)."""
     v = model.vehicle
     return spatial.rigid_inertia(v.mass, v.com, v.inertia) + v.added_mass
+
+
+def cast(tree, dtype):
+    """Cast every floating leaf of a pytree (Model, State, Current) to `dtype`."""
+    def f(x):
+        x = jnp.asarray(x)
+        return x.astype(dtype) if jnp.issubdtype(x.dtype, jnp.floating) else x
+    return jax.tree_util.tree_map(f, tree)

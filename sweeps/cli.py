@@ -1,0 +1,140 @@
+"""`uvms`: the command line of uvms-jax.
+
+    uvms simulate      one run of the plant (open loop or a simple station-keeping PD)
+    uvms bench         plant throughput and compile time vs a NumPy + Pinocchio loop
+    uvms export-urdf   the model as URDF with hydrodynamic parameters
+
+Input errors exit with status 2 and one line on standard error, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+EXIT_USAGE = 2
+
+
+class UsageError(Exception):
+    """Bad input from the user: reported as one line, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error instead of the usage dump."""
+
+    def error(self, message):
+        prog = self.prog
+        raise UsageError(f"{prog}: {message} (see '{prog} --help')")
+
+
+def _common(p: argparse.ArgumentParser, model=True):
+    if model:
+        g = p.add_argument_group("model")
+        g.add_argument("--preset", default=None,
+                       help="built-in model: phoenix_smart3s (default), romeo_maris, bluerov2_heavy_alpha5")
+        g.add_argument("--model", default=None, metavar="FILE",
+                       help="a model file instead of a preset: TOML (preset format) or URDF (.urdf)")
+        g.add_argument("--hydro", default=None, metavar="FILE",
+                       help="TOML side file of hydrodynamic parameters for --model FILE.urdf")
+    p.add_argument("--x64", action="store_true", help="run in float64 (validation path; default float32)")
+    p.add_argument("--out", default=None, metavar="DIR", help="output directory")
+    p.add_argument("--quiet", action="store_true", help="print only errors")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="uvms", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--version", action="store_true", help="print the version and exit")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    s = sub.add_parser("simulate", help="one run of the plant; writes trajectory.npz, summary.json, figures",
+                       description="Simulate the UVMS for --duration seconds. With --controller hold a "
+                                   "station-keeping PD (gains from the model's mass matrix, restoring "
+                                   "forces compensated) holds the initial pose through the actuator "
+                                   "limits; with --controller none the plant moves freely under τ = 0.")
+    _common(s)
+    s.add_argument("--controller", default="hold", choices=["hold", "none"],
+                   help="hold: station-keeping PD (default); none: free motion")
+    s.add_argument("--duration", type=float, default=20.0, help="seconds of simulated time (default 20)")
+    s.add_argument("--dt", type=float, default=0.01, help="control period [s] (default 0.01)")
+    s.add_argument("--integrator", default="rk4", choices=["rk4", "euler"], help="plant integrator (default rk4)")
+    s.add_argument("--substeps", type=int, default=1, help="plant sub-steps per control period (default 1)")
+    s.add_argument("--offset", type=float, nargs=3, default=[0.5, -0.3, 0.2], metavar=("X", "Y", "Z"),
+                   help="initial position error from the held set-point [m] (default 0.5 -0.3 0.2)")
+    s.add_argument("--current", type=float, nargs=3, default=[0.0, 0.0, 0.0], metavar=("VX", "VY", "VZ"),
+                   help="constant water current in the inertial frame [m/s]")
+
+    b = sub.add_parser("bench", help="plant steps per second vs batch size; writes bench.json",
+                       description="Open-loop plant throughput (one step = one control period of 0.01 s "
+                                   "with all its sub-steps) after compilation, median of --repeats runs, "
+                                   "with compile time reported separately, against a per-step NumPy "
+                                   "loop of the same model with Pinocchio for the rigid-body terms, "
+                                   "measured in the same process.")
+    _common(b)
+    b.add_argument("--batches", default="1,64,1024,8192", help="comma-separated batch sizes")
+    b.add_argument("--dtypes", default="float32,float64", help="comma-separated: float32, float64")
+    b.add_argument("--steps", type=int, default=200, help="control periods per timed run (default 200)")
+    b.add_argument("--repeats", type=int, default=5, help="timed runs per point; the median is reported")
+    b.add_argument("--integrator", default="rk4", choices=["rk4", "euler"])
+    b.add_argument("--substeps", type=int, default=1)
+    b.add_argument("--baseline-steps", type=int, default=100,
+                   help="steps of the NumPy + Pinocchio baseline loop (0 skips it)")
+
+    e = sub.add_parser("export-urdf", help="write the model as URDF (with hydrodynamic parameters)",
+                       description="Write a URDF of the model that round-trips through `--model FILE.urdf` "
+                                   "and loads in rigid-body tools (Pinocchio, ROS). Hydrodynamic parameters "
+                                   "go in <uvms:...> extension elements that other parsers ignore.")
+    _common(e)
+    e.add_argument("--no-hydro", action="store_true", help="omit the hydrodynamic extension elements")
+    return p
+
+
+def resolve_model(args):
+    """The Model named by --preset / --model (ModelError on bad input)."""
+    import uvms_jax
+    if args.preset and args.model:
+        raise UsageError("give --preset or --model, not both")
+    if args.model:
+        if args.model.endswith(".urdf"):
+            from uvms_jax import urdf
+            return urdf.load_urdf(args.model, hydro=args.hydro)
+        if args.hydro:
+            raise UsageError("--hydro goes with --model FILE.urdf")
+        return uvms_jax.load_model_file(args.model)
+    return uvms_jax.load_preset(args.preset or uvms_jax.DEFAULT_PRESET)
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        if args.version:
+            import uvms_jax
+            print(uvms_jax.__version__)
+            return 0
+        if args.command is None:
+            parser.print_help()
+            return 0
+        if args.x64:
+            import jax
+            jax.config.update("jax_enable_x64", True)
+        from uvms_jax import ModelError
+        try:
+            if args.command == "simulate":
+                from .simulate import run
+            elif args.command == "bench":
+                from .bench import run
+            else:
+                from .export import run
+            return run(args) or 0
+        except ModelError as e:
+            raise UsageError(str(e)) from None
+    except UsageError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,512 @@
+"""URDF import/export of a UVMS `Model` (rigid bodies as URDF, hydrodynamics as an extension).
+
+Rigid bodies and kinematics are plain URDF: the root link is the vehicle body B (its
+6-DOF base is implicit: no floating joint), then a serial chain of revolute (or
+continuous) joints ``joint_1..joint_n`` with links ``link_1..link_n``; fixed joints are
+merged into their moving parent (inertia moved into the parent body) and a fixed chain
+after the last moving joint gives the tool frame (``end_effector`` on export). Joint
+friction is the standard ``<dynamics damping=f_v friction=f_c>``; the joint torque limit
+is ``<limit effort>`` (``1e9`` is a placeholder for "unlimited", and the position and
+velocity limits are placeholders: the model has none).
+
+Hydrodynamics live in top-level elements of the namespace ``uvms`` (declared on
+``<robot>``, ignored by other URDF parsers: urdfdom/Pinocchio, ROS). Their attribute and
+child-element names are the TOML keys of `io` (values are whitespace-separated numbers,
+6x6 matrices row-major)::
+
+    <robot name="..." xmlns:uvms="https://github.com/uvms-jax/urdf-hydrodynamics">
+      <uvms:model rho="1000.0" gravity="9.81" coulomb_width="0.01"/>
+      <uvms:hydrodynamics link="base_link" weight="W" volume="V" cob="x y z" tau_max="6 values">
+        <uvms:added_mass>36 values (about the origin of B)</uvms:added_mass>
+        <uvms:damping_linear>36</uvms:damping_linear> <uvms:damping_quadratic>36</uvms:damping_quadratic>
+        <uvms:thrusters positions="m x 3" directions="m x 3" f_min="m" f_max="m"/>
+      </uvms:hydrodynamics>
+      <uvms:hydrodynamics link="link_i" volume cob drag_linear drag_quadratic
+                          drag_quadratic_norm drag_point tau_max(optional, may be inf)>
+        <uvms:added_mass>36 values (about the link origin)</uvms:added_mass>
+      </uvms:hydrodynamics>
+    </robot>
+
+`load_urdf(path, hydro=...)` also takes the hydrodynamics as a dict or TOML side file
+in the layout of the preset files ([model], [vehicle], [[arm.link]] one per moving
+joint); its keys override the extension elements. Without either the model is
+"dry-ish": no added mass, drag or buoyancy (the rigid bodies still weigh m g).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import xml.etree.ElementTree as ET
+from pathlib import Path
+from xml.sax.saxutils import quoteattr
+
+import jax.numpy as jnp
+import numpy as np
+
+from .io import ModelError, _check_inertia, _rpy, _skew, build_model, read_toml, shift_spatial
+from .types import Model
+
+NS = "https://github.com/uvms-jax/urdf-hydrodynamics"
+EFFORT_UNLIMITED = 1e9        # <limit effort> written for an infinite tau_max
+_VELOCITY_PLACEHOLDER = 1e6   # the model has no joint velocity limit
+_POSITION_PLACEHOLDER = 1e3   # ... nor position limits
+TOOL_NAMES = ("end_effector", "tool", "tool0", "ee", "ee_link", "tcp")
+_VEHICLE_HYDRO = ("weight", "buoyancy", "volume", "cob", "added_mass", "added_mass_point",
+                  "damping_linear", "damping_quadratic", "damping_point", "tau_max", "thrusters")
+_LINK_HYDRO = ("volume", "cob", "added_mass", "added_mass_linear", "added_mass_angular",
+               "drag_linear", "drag_quadratic", "drag_quadratic_norm", "drag_point",
+               "friction_viscous", "friction_coulomb", "tau_max", "q0")
+_MODEL_KEYS = ("name", "rho", "gravity", "coulomb_width")
+
+
+# --- numbers ------------------------------------------------------------------
+
+def rot_to_rpy(R):
+    """URDF rpy of a rotation matrix, R = Rz(yaw) Ry(pitch) Rx(roll); robust at gimbal lock:
+    yaw from the first column, then roll and pitch from Rz(yaw)^T R (exact reconstruction)."""
+    R = np.asarray(R, dtype=float)
+    yaw = math.atan2(R[1, 0], R[0, 0])
+    c, s = math.cos(yaw), math.sin(yaw)
+    M = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]]) @ R      # = Ry(pitch) Rx(roll)
+    pitch = math.atan2(-M[2, 0], M[0, 0])
+    roll = math.atan2(-M[1, 2], M[1, 1])
+    return np.array([roll, pitch, yaw])
+
+
+def _r(x):
+    """repr of a float (round-trip exact), with -0.0 written as 0.0."""
+    return repr(float(x) + 0.0)
+
+
+def _fmt(a):
+    return " ".join(_r(x) for x in np.ravel(np.asarray(a, dtype=float)))
+
+
+def _mat_text(M, indent):
+    M = np.asarray(M, dtype=float)
+    return "\n" + "".join(f"{indent}  {_fmt(row)}\n" for row in M) + indent
+
+
+# --- export -------------------------------------------------------------------
+
+def _inertial(mass, com, inertia, ind):
+    I = np.asarray(inertia, dtype=float)
+    return (f'{ind}<inertial>\n{ind}  <origin xyz="{_fmt(com)}" rpy="0.0 0.0 0.0"/>\n'
+            f'{ind}  <mass value="{_fmt([mass])}"/>\n'
+            f'{ind}  <inertia ixx="{_r(I[0, 0])}" ixy="{_r(I[0, 1])}" ixz="{_r(I[0, 2])}" '
+            f'iyy="{_r(I[1, 1])}" iyz="{_r(I[1, 2])}" izz="{_r(I[2, 2])}"/>\n{ind}</inertial>\n')
+
+
+def export_urdf(model: Model, path=None, hydro: bool = True) -> str:
+    """The model as URDF text (written to `path` when given). `hydro=False` leaves out the
+    uvms extension elements (a rigid-body-only URDF)."""
+    g = lambda x: np.asarray(x, dtype=float)   # noqa: E731
+    v, a, act = model.vehicle, model.arm, model.actuators
+    n = model.n_joints
+    tau = g(act.tau_max)
+    out = ['<?xml version="1.0"?>\n',
+           f'<robot name={quoteattr(model.name or "uvms")} xmlns:uvms="{NS}">\n',
+           '  <!-- written by uvms_jax.urdf.export_urdf; uvms:* elements hold the hydrodynamics\n'
+           '       (SI units, FRD body frames, NED world; see the uvms_jax.urdf docstring) -->\n',
+           '  <link name="base_link">\n', _inertial(g(v.mass), g(v.com), g(v.inertia), "    "),
+           '  </link>\n']
+    parent = "base_link"
+    for i in range(n):
+        eff = tau[6 + i] if math.isfinite(tau[6 + i]) else EFFORT_UNLIMITED
+        out += [f'  <link name="link_{i + 1}">\n',
+                _inertial(g(a.mass[i]), g(a.com[i]), g(a.inertia[i]), "    "), '  </link>\n',
+                f'  <joint name="joint_{i + 1}" type="revolute">\n'
+                f'    <parent link="{parent}"/>\n    <child link="link_{i + 1}"/>\n'
+                f'    <origin xyz="{_fmt(a.joint_p[i])}" rpy="{_fmt(rot_to_rpy(g(a.joint_R[i])))}"/>\n'
+                f'    <axis xyz="{_fmt(a.axis[i])}"/>\n'
+                f'    <limit lower="{_r(-_POSITION_PLACEHOLDER)}" upper="{_r(_POSITION_PLACEHOLDER)}" '
+                f'effort="{_r(eff)}" velocity="{_r(_VELOCITY_PLACEHOLDER)}"/>\n'
+                f'    <dynamics damping="{_r(a.friction_viscous[i])}" '
+                f'friction="{_r(a.friction_coulomb[i])}"/>\n  </joint>\n']
+        parent = f"link_{i + 1}"
+    out += ['  <link name="end_effector"/>\n',
+            f'  <joint name="end_effector_joint" type="fixed">\n    <parent link="{parent}"/>\n'
+            f'    <child link="end_effector"/>\n'
+            f'    <origin xyz="{_fmt(a.tool_p)}" rpy="{_fmt(rot_to_rpy(g(a.tool_R)))}"/>\n  </joint>\n']
+    if hydro:
+        out.append(f'  <uvms:model rho="{_fmt(model.rho)}" gravity="{_fmt(model.gravity)}" '
+                   f'coulomb_width="{_fmt(model.coulomb_width)}"/>\n')
+        ind = "    "
+        out.append(f'  <uvms:hydrodynamics link="base_link" weight="{_fmt(v.weight)}" '
+                   f'volume="{_fmt(v.volume)}" cob="{_fmt(v.cob)}" tau_max="{_fmt(tau[:6])}">\n')
+        for key in ("added_mass", "damping_linear", "damping_quadratic"):
+            out.append(f'{ind}<uvms:{key}>{_mat_text(getattr(v, key), ind)}</uvms:{key}>\n')
+        T = g(act.allocation)
+        if T.shape[1]:
+            d, mom = T[:3].T, T[3:].T
+            pos = np.cross(d, mom) / np.sum(d * d, axis=1)[:, None]   # r⊥ = d × (r × d) / |d|²
+            out.append(f'{ind}<uvms:thrusters positions="{_fmt(pos)}" directions="{_fmt(d)}" '
+                       f'f_min="{_fmt(act.f_min)}" f_max="{_fmt(act.f_max)}"/>\n')
+        out.append('  </uvms:hydrodynamics>\n')
+        for i in range(n):
+            t = f' tau_max="{_r(tau[6 + i])}"' if not math.isfinite(tau[6 + i]) else ""
+            out.append(f'  <uvms:hydrodynamics link="link_{i + 1}" volume="{_fmt(a.volume[i])}" '
+                       f'cob="{_fmt(a.cob[i])}" drag_linear="{_fmt(a.drag_linear[i])}" '
+                       f'drag_quadratic="{_fmt(a.drag_quadratic[i])}" '
+                       f'drag_quadratic_norm="{_fmt(a.drag_quadratic_norm[i])}" '
+                       f'drag_point="{_fmt(a.drag_point[i])}"{t}>\n'
+                       f'{ind}<uvms:added_mass>{_mat_text(a.added_mass[i], ind)}</uvms:added_mass>\n'
+                       '  </uvms:hydrodynamics>\n')
+    out.append('</robot>\n')
+    text = "".join(out)
+    if path is not None:
+        Path(path).write_text(text)
+    return text
+
+
+# --- import: parsing helpers --------------------------------------------------
+
+class _Src:
+    def __init__(self, name):
+        self.name = name
+
+    def fail(self, where, msg):
+        raise ModelError(f"{self.name}: {where}: {msg}")
+
+    def floats(self, el, attr, where, n=None, default=None):
+        s = el.get(attr) if attr is not None else el.text
+        if s is None:
+            if default is None:
+                self.fail(where, f"missing attribute {attr!r}" if attr else "missing values")
+            return np.array(default, dtype=float)
+        try:
+            x = np.array([float(t) for t in s.split()], dtype=float)
+        except ValueError:
+            self.fail(where, f"{attr or 'text'}={s.strip()!r} is not a list of numbers")
+        if n is not None and x.size != n:
+            self.fail(where, f"{attr or 'text'} needs {n} number(s), got {x.size}")
+        if np.any(np.isnan(x)) or (attr not in ("tau_max", "effort") and not np.all(np.isfinite(x))):
+            self.fail(where, f"{attr or 'text'} contains a non-finite value")
+        return x
+
+
+def _origin(src, el, where):
+    o = el.find("origin")
+    if o is None:
+        return np.eye(3), np.zeros(3)
+    return (_rpy(src.floats(o, "rpy", f"{where} <origin>", 3, [0, 0, 0])),
+            src.floats(o, "xyz", f"{where} <origin>", 3, [0, 0, 0]))
+
+
+def _link_inertial(src, link):
+    """(mass, com, inertia about the COM) of one <link> in its own frame; None if no <inertial>."""
+    where = f"<link name={link.get('name')!r}> <inertial>"
+    el = link.find("inertial")
+    if el is None:
+        return None
+    m_el = el.find("mass")
+    if m_el is None:
+        src.fail(where, "missing <mass>")
+    mass = float(src.floats(m_el, "value", f"{where} <mass>", 1)[0])
+    if mass < 0:
+        src.fail(where, f"mass must be > 0, got {mass!r}")
+    R, com = _origin(src, el, where)
+    i_el = el.find("inertia")
+    if i_el is None:
+        src.fail(where, "missing <inertia>")
+    c = {k: float(src.floats(i_el, k, f"{where} <inertia>", 1)[0])
+         for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
+    I = np.array([[c["ixx"], c["ixy"], c["ixz"]], [c["ixy"], c["iyy"], c["iyz"]],
+                  [c["ixz"], c["iyz"], c["izz"]]])
+    if mass > 0:
+        _check_inertia(I, f"{src.name}: {where}")
+    return mass, com, R @ I @ R.T
+
+
+def _merge(parts):
+    """Combine (mass, com, inertia about COM) in one frame -> one body (parallel axes)."""
+    if len(parts) == 1:
+        return parts[0]
+    m = sum(p[0] for p in parts)
+    if m <= 0:
+        return 0.0, np.zeros(3), np.zeros((3, 3))
+    c = sum(p[0] * p[1] for p in parts) / m
+    I = np.zeros((3, 3))
+    for mi, ci, Ii in parts:
+        S = _skew(ci - c)
+        I += Ii - mi * S @ S
+    return m, c, I
+
+
+def _ext_values(src, el, where, vehicle):
+    """The TOML-layout dict of one uvms:hydrodynamics element."""
+    out = {}
+    for key, val in el.attrib.items():
+        if key == "link":
+            continue
+        allowed = _VEHICLE_HYDRO if vehicle else _LINK_HYDRO
+        if key not in allowed:
+            src.fail(where, f"unknown attribute {key!r} (expected {', '.join(allowed)})")
+        x = src.floats(el, key, where)
+        out[key] = float(x[0]) if x.size == 1 else x
+    for child in el:
+        key = child.tag.split("}")[-1]
+        cw = f"{where} <uvms:{key}>"
+        if key == "thrusters" and vehicle:
+            th = {k: src.floats(child, k, cw) for k in ("positions", "directions", "f_min", "f_max")}
+            for k in ("positions", "directions"):
+                if th[k].size % 3:
+                    src.fail(cw, f"{k} needs 3 numbers per thruster")
+                th[k] = th[k].reshape(-1, 3)
+            out["thrusters"] = {k: x.tolist() for k, x in th.items()}
+            continue
+        if key not in ("added_mass", "damping_linear", "damping_quadratic") or (not vehicle and key != "added_mass"):
+            src.fail(cw, "unknown element")
+        x = src.floats(child, None, cw)
+        if x.size not in (6, 36):
+            src.fail(cw, f"needs 36 numbers (6x6) or 6 (diagonal), got {x.size}")
+        out[key] = x.reshape(6, 6) if x.size == 36 else x
+    return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in out.items()}
+
+
+def _read_hydro(hydro):
+    if hydro is None:
+        return {}, "hydro"
+    if isinstance(hydro, (str, Path)):
+        return read_toml(hydro), str(hydro)
+    if not isinstance(hydro, dict):
+        raise ModelError(f"hydro: expected a dict or a TOML file path, got {type(hydro).__name__}")
+    return hydro, "hydro"
+
+
+def _overlay(base, extra, allowed, where, groups=()):
+    for k in extra:
+        if k not in allowed:
+            raise ModelError(f"{where}.{k}: not a hydrodynamic key here (expected one of "
+                             f"{', '.join(allowed)}; rigid-body data come from the URDF)")
+    for g in groups:
+        if any(k in extra for k in g):
+            for k in g:
+                base.pop(k, None)
+    base.update(extra)
+    return base
+
+
+# --- import -------------------------------------------------------------------
+
+def load_urdf(path, hydro=None, tool_link: str | None = None) -> Model:
+    """A `Model` from a URDF file (or URDF text), with hydrodynamics from its uvms extension
+    elements and/or `hydro` (dict or TOML path in the preset layout; overrides the file).
+    `tool_link` names the end-effector link when the fixed links after the last moving
+    joint do not make it unambiguous."""
+    text = str(path)
+    if text.lstrip().startswith("<"):
+        src = _Src("<urdf text>")
+    else:
+        src = _Src(text)
+        try:
+            text = Path(path).read_text()
+        except (FileNotFoundError, IsADirectoryError, NotADirectoryError):
+            raise ModelError(f"{src.name}: no such file") from None
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as e:
+        hint = " (declare xmlns:uvms on <robot>)" if "unbound prefix" in str(e) else ""
+        raise ModelError(f"{src.name}: malformed XML ({e}){hint}") from None
+    if root.tag != "robot":
+        src.fail(f"<{root.tag}>", "the root element must be <robot>")
+
+    links = {}
+    for el in root.findall("link"):
+        name = el.get("name")
+        if not name:
+            src.fail("<link>", "missing attribute 'name'")
+        if name in links:
+            src.fail(f"<link name={name!r}>", "duplicate link name")
+        links[name] = el
+    children, parent_of = {k: [] for k in links}, {}
+    for j in root.findall("joint"):
+        jn = j.get("name", "?")
+        where = f"<joint name={jn!r}>"
+        jtype = j.get("type")
+        if jtype not in ("revolute", "continuous", "fixed"):
+            kind = "unknown" if jtype not in ("prismatic", "planar", "floating") else "unsupported"
+            src.fail(where, f"{kind} joint type {jtype!r}: only revolute, continuous and fixed joints are "
+                            "supported (the vehicle's 6-DOF base is implicit, arms are revolute)")
+        if j.find("mimic") is not None:
+            src.fail(where, "mimic joints are not supported")
+        pl, cl = j.find("parent"), j.find("child")
+        p, c = (pl.get("link") if pl is not None else None), (cl.get("link") if cl is not None else None)
+        for role, ln in (("parent", p), ("child", c)):
+            if ln not in links:
+                src.fail(where, f"<{role}> link {ln!r} is not defined" if ln else f"missing <{role} link=...>")
+        if c in parent_of:
+            src.fail(where, f"link {c!r} is already the child of joint {parent_of[c].get('name')!r}")
+        parent_of[c] = j
+        children[p].append(j)
+    roots = [k for k in links if k not in parent_of]
+    if len(roots) != 1:
+        src.fail("<robot>", f"expected one root link, found {len(roots)}" + (f": {', '.join(roots)}" if roots else
+                                                                          " (the joints form a cycle)"))
+
+    # Walk the tree; bodies = moving links with their fixed descendants merged in.
+    bodies = []      # dict(link, joint, members: [(link name, R, p)], moving: [(joint, parent R, p)])
+
+    def walk(body, link, R, p):
+        body["members"].append((link, R, p))
+        for j in children[link]:
+            Ro, po = _origin(src, j, f"<joint name={j.get('name')!r}>")
+            R2, p2 = R @ Ro, p + R @ po
+            if j.get("type") == "fixed":
+                walk(body, j.find("child").get("link"), R2, p2)
+            else:
+                body["moving"].append((j, R2, p2))
+
+    stack = [(None, roots[0], np.eye(3), np.zeros(3))]
+    while stack:
+        j, link, Rj, pj = stack.pop()
+        body = {"link": link, "joint": j, "R": Rj, "p": pj, "members": [], "moving": []}
+        walk(body, link, np.eye(3), np.zeros(3))
+        if len(body["moving"]) > 1:
+            names = ", ".join(repr(m[0].get("name")) for m in body["moving"])
+            src.fail(f"<link name={link!r}>", f"not a serial chain: the body has {len(body['moving'])} "
+                                               f"moving child joints ({names})")
+        bodies.append(body)
+        for jm, R2, p2 in body["moving"]:
+            stack.append((jm, jm.find("child").get("link"), R2, p2))
+    reached = sum(len(b["members"]) for b in bodies)
+    if reached != len(links):
+        src.fail("<robot>", "some links are not connected to the root")
+
+    # Extension elements (by link name).
+    ext = {}
+    for el in root:
+        if not isinstance(el.tag, str) or not el.tag.startswith("{"):
+            continue
+        ns, tag = el.tag[1:].split("}")
+        if tag == "model" and ns == NS:
+            ext["__model__"] = el
+        elif tag == "hydrodynamics" and ns == NS:
+            ln = el.get("link")
+            if ln not in links:
+                src.fail("<uvms:hydrodynamics>", f"link {ln!r} is not defined")
+            if ln in ext:
+                src.fail(f"<uvms:hydrodynamics link={ln!r}>", "duplicate element")
+            ext[ln] = el
+    hyd, hsrc = _read_hydro(hydro)
+    for k in hyd:
+        if k not in ("model", "vehicle", "arm", "notes"):
+            raise ModelError(f"{hsrc}: unknown table [{k}] (expected model, vehicle, arm)")
+
+    def body_data(b, is_vehicle):
+        where = f"<link name={b['link']!r}>"
+        parts, hydro_parts = [], []
+        for ln, R, p in b["members"]:
+            inr = _link_inertial(src, links[ln])
+            if inr is not None and inr[0] > 0:
+                parts.append((inr[0], p + R @ inr[1], R @ inr[2] @ R.T))
+            if ln in ext:
+                hydro_parts.append((ln, R, p, _ext_values(src, ext[ln], f"<uvms:hydrodynamics link={ln!r}>",
+                                                          is_vehicle)))
+        own = _link_inertial(src, links[b["link"]])
+        mass, com, I = _merge(parts)
+        if mass <= 0:
+            src.fail(where, "missing <inertial> (a moving body needs mass)" if own is None
+                     else "mass must be > 0")
+        _check_inertia(I, f"{src.name}: {where} (with its fixed children)")
+        d = {"mass": mass, "com": com.tolist()}
+        d["inertia_com" if is_vehicle else "inertia"] = I.tolist()
+        for ln, R, p, h in hydro_parts:
+            if ln == b["link"]:
+                d.update(h)
+                continue
+            extra = set(h) - {"volume", "cob", "added_mass"}
+            if extra or (h.get("added_mass") is not None and np.ndim(h["added_mass"]) != 2):
+                src.fail(f"<uvms:hydrodynamics link={ln!r}>", "a link on a fixed joint may carry only volume, "
+                         "cob and a 6x6 added_mass (put the rest on its moving parent)")
+            v0, v1 = d.get("volume", 0.0), h.get("volume", 0.0)
+            c0 = np.array(d.get("cob", com))
+            c1 = p + R @ np.array(h.get("cob", np.zeros(3)))
+            if v0 + v1 > 0:
+                d["volume"], d["cob"] = v0 + v1, ((v0 * c0 + v1 * c1) / (v0 + v1)).tolist()
+            if "added_mass" in h:
+                A0 = np.array(d.get("added_mass", np.zeros((6, 6))), dtype=float)
+                A0 = np.diag(A0) if A0.ndim == 1 else A0
+                d["added_mass"] = (A0 + shift_spatial(np.array(h["added_mass"]), R, p)).tolist()
+        return d
+
+    veh = body_data(bodies[0], True)
+    n = len(bodies) - 1
+    spec_model = {"name": root.get("name") or Path(src.name).stem}
+    if "__model__" in ext:
+        el = ext["__model__"]
+        for k in el.attrib:
+            if k not in _MODEL_KEYS[1:]:
+                src.fail("<uvms:model>", f"unknown attribute {k!r} (expected rho, gravity, coulomb_width)")
+            spec_model[k] = float(src.floats(el, k, "<uvms:model>", 1)[0])
+    _overlay(spec_model, hyd.get("model", {}), _MODEL_KEYS, f"{hsrc}: [model]")
+    _overlay(veh, hyd.get("vehicle", {}), _VEHICLE_HYDRO, f"{hsrc}: [vehicle]", groups=[("buoyancy", "volume")])
+    h_links = hyd.get("arm", {}).get("link", [])
+    if set(hyd.get("arm", {})) - {"link"}:
+        raise ModelError(f"{hsrc}: [arm]: only [[arm.link]] hydrodynamic tables are read (kinematics come from the URDF)")
+    if h_links and len(h_links) != n:
+        raise ModelError(f"{hsrc}: [[arm.link]]: {len(h_links)} tables for {n} moving joints")
+
+    arm_links, joint_R, tau_q = [], [], []
+    for i, b in enumerate(bodies[1:]):
+        j = b["joint"]
+        jw = f"<joint name={j.get('name')!r}>"
+        L = body_data(b, False)
+        ax_el = j.find("axis")
+        axis = src.floats(ax_el, "xyz", f"{jw} <axis>", 3) if ax_el is not None else np.array([1.0, 0, 0])
+        if not np.linalg.norm(axis) > 0:
+            src.fail(f"{jw} <axis>", "zero axis")
+        dyn = j.find("dynamics")
+        if dyn is not None:
+            L.setdefault("friction_viscous", float(src.floats(dyn, "damping", f"{jw} <dynamics>", 1, [0.0])[0]))
+            L.setdefault("friction_coulomb", float(src.floats(dyn, "friction", f"{jw} <dynamics>", 1, [0.0])[0]))
+        tau = math.inf
+        lim = j.find("limit")
+        if lim is not None and lim.get("effort") is not None:
+            eff = float(src.floats(lim, "effort", f"{jw} <limit>", 1)[0])
+            tau = eff if 0 < eff < EFFORT_UNLIMITED else math.inf     # 0 = unspecified in many URDFs
+        tau = L.pop("tau_max", tau)
+        if h_links:
+            _overlay(L, dict(h_links[i]), _LINK_HYDRO, f"{hsrc}: [[arm.link]][{i}]",
+                     groups=[("added_mass", "added_mass_linear", "added_mass_angular")])
+            tau = L.pop("tau_max", tau)
+        L.pop("q0", None)
+        if not (isinstance(tau, (int, float)) and tau > 0):
+            src.fail(jw, f"tau_max must be > 0, got {tau!r}")
+        tau_q.append(float(tau))
+        joint_R.append(b["R"])
+        L.update(origin_xyz=b["p"].tolist(), origin_rpy=rot_to_rpy(b["R"]).tolist(), axis=axis.tolist())
+        arm_links.append(L)
+
+    # Tool frame: a fixed descendant of the last body.
+    last = bodies[-1]
+    cands = {ln: (R, p) for ln, R, p in last["members"][1:]}
+    if tool_link is not None:
+        if tool_link not in cands:
+            src.fail(f"tool_link={tool_link!r}", "not a link on a fixed joint after the last moving joint")
+        tool = cands[tool_link]
+    else:
+        named = [ln for ln in TOOL_NAMES if ln in cands]
+        leaves = [ln for ln in cands if not children[ln]]
+        if named:
+            tool = cands[named[0]]
+        elif len(leaves) == 1:
+            tool = cands[leaves[0]]
+        elif not leaves:
+            tool = (np.eye(3), np.zeros(3))
+        else:
+            src.fail(f"<link name={last['link']!r}>", f"ambiguous tool frame (fixed leaves {', '.join(leaves)}); "
+                                                      "name one 'end_effector' or pass tool_link=")
+    tau_v = veh.pop("tau_max", [math.inf] * 6)
+    tau_v = np.array(tau_v, dtype=float).reshape(-1)
+    if tau_v.shape != (6,) or np.any(~(tau_v > 0)):
+        raise ModelError(f"{src.name}: vehicle tau_max: expected 6 values > 0")
+    spec = {"model": spec_model, "vehicle": veh,
+            "arm": {"kinematics": "urdf", "link": arm_links, "tool_xyz": tool[1].tolist(),
+                    "tool_rpy": rot_to_rpy(tool[0]).tolist()}}
+    model = build_model(spec, source=src.name)
+    arm = dataclasses.replace(model.arm, tool_R=jnp.asarray(tool[0]), tool_p=jnp.asarray(tool[1]),
+                              **({"joint_R": jnp.asarray(np.array(joint_R))} if n else {}))
+    act = dataclasses.replace(model.actuators, tau_max=jnp.asarray(np.concatenate([tau_v, tau_q])))
+    return dataclasses.replace(model, arm=arm, actuators=act)
