@@ -290,11 +290,8 @@ def _overlay(base, extra, allowed, where, groups=()):
 
 # --- import -------------------------------------------------------------------
 
-def load_urdf(path, hydro=None, tool_link: str | None = None) -> Model:
-    """A `Model` from a URDF file (or URDF text), with hydrodynamics from its uvms extension
-    elements and/or `hydro` (dict or TOML path in the preset layout; overrides the file).
-    `tool_link` names the end-effector link when the fixed links after the last moving
-    joint do not make it unambiguous."""
+def _parse(path):
+    """(source name, <robot> element) of a URDF file or URDF text."""
     text = str(path)
     if text.lstrip().startswith("<"):
         src = _Src("<urdf text>")
@@ -311,7 +308,14 @@ def load_urdf(path, hydro=None, tool_link: str | None = None) -> Model:
         raise ModelError(f"{src.name}: malformed XML ({e}){hint}") from None
     if root.tag != "robot":
         src.fail(f"<{root.tag}>", "the root element must be <robot>")
+    return src, root
 
+
+def _tree(src, root):
+    """Links by name, child joints per link, and the serial chain of bodies: each body is a
+    moving link (or the root) with its fixed descendants merged in, as a dict with link,
+    joint (None for the root), R/p (joint origin in the parent body frame) and members
+    [(link, R, p) in the body frame]."""
     links = {}
     for el in root.findall("link"):
         name = el.get("name")
@@ -322,8 +326,7 @@ def load_urdf(path, hydro=None, tool_link: str | None = None) -> Model:
         links[name] = el
     children, parent_of = {k: [] for k in links}, {}
     for j in root.findall("joint"):
-        jn = j.get("name", "?")
-        where = f"<joint name={jn!r}>"
+        where = f"<joint name={j.get('name', '?')!r}>"
         jtype = j.get("type")
         if jtype not in ("revolute", "continuous", "fixed"):
             kind = "unknown" if jtype not in ("prismatic", "planar", "floating") else "unsupported"
@@ -342,11 +345,8 @@ def load_urdf(path, hydro=None, tool_link: str | None = None) -> Model:
         children[p].append(j)
     roots = [k for k in links if k not in parent_of]
     if len(roots) != 1:
-        src.fail("<robot>", f"expected one root link, found {len(roots)}" + (f": {', '.join(roots)}" if roots else
-                                                                          " (the joints form a cycle)"))
-
-    # Walk the tree; bodies = moving links with their fixed descendants merged in.
-    bodies = []      # dict(link, joint, members: [(link name, R, p)], moving: [(joint, parent R, p)])
+        src.fail("<robot>", f"expected one root link, found {len(roots)}"
+                 + (f": {', '.join(roots)}" if roots else " (the joints form a cycle)"))
 
     def walk(body, link, R, p):
         body["members"].append((link, R, p))
@@ -358,9 +358,9 @@ def load_urdf(path, hydro=None, tool_link: str | None = None) -> Model:
             else:
                 body["moving"].append((j, R2, p2))
 
-    stack = [(None, roots[0], np.eye(3), np.zeros(3))]
-    while stack:
-        j, link, Rj, pj = stack.pop()
+    bodies, nxt = [], (None, roots[0], np.eye(3), np.zeros(3))
+    while nxt is not None:
+        j, link, Rj, pj = nxt
         body = {"link": link, "joint": j, "R": Rj, "p": pj, "members": [], "moving": []}
         walk(body, link, np.eye(3), np.zeros(3))
         if len(body["moving"]) > 1:
@@ -368,71 +368,139 @@ def load_urdf(path, hydro=None, tool_link: str | None = None) -> Model:
             src.fail(f"<link name={link!r}>", f"not a serial chain: the body has {len(body['moving'])} "
                                                f"moving child joints ({names})")
         bodies.append(body)
+        nxt = None
         for jm, R2, p2 in body["moving"]:
-            stack.append((jm, jm.find("child").get("link"), R2, p2))
-    reached = sum(len(b["members"]) for b in bodies)
-    if reached != len(links):
+            nxt = (jm, jm.find("child").get("link"), R2, p2)
+    if sum(len(b["members"]) for b in bodies) != len(links):
         src.fail("<robot>", "some links are not connected to the root")
+    return links, children, bodies
 
-    # Extension elements (by link name).
+
+def _extensions(src, root, links):
+    """uvms:model (key '__model__') and uvms:hydrodynamics elements by link name."""
     ext = {}
     for el in root:
-        if not isinstance(el.tag, str) or not el.tag.startswith("{"):
+        if not isinstance(el.tag, str) or not el.tag.startswith("{" + NS + "}"):
             continue
-        ns, tag = el.tag[1:].split("}")
-        if tag == "model" and ns == NS:
+        tag = el.tag.split("}")[1]
+        if tag == "model":
             ext["__model__"] = el
-        elif tag == "hydrodynamics" and ns == NS:
+        elif tag == "hydrodynamics":
             ln = el.get("link")
             if ln not in links:
                 src.fail("<uvms:hydrodynamics>", f"link {ln!r} is not defined")
             if ln in ext:
                 src.fail(f"<uvms:hydrodynamics link={ln!r}>", "duplicate element")
             ext[ln] = el
+        else:
+            src.fail(f"<uvms:{tag}>", "unknown element (expected uvms:model, uvms:hydrodynamics)")
+    return ext
+
+
+def _body_data(src, links, ext, b, is_vehicle):
+    """The TOML-layout table of one body: merged inertia plus its extension values."""
+    where = f"<link name={b['link']!r}>"
+    parts, hydro_parts = [], []
+    for ln, R, p in b["members"]:
+        inr = _link_inertial(src, links[ln])
+        if inr is not None and inr[0] > 0:
+            parts.append((inr[0], p + R @ inr[1], R @ inr[2] @ R.T))
+        if ln in ext:
+            hydro_parts.append((ln, R, p, _ext_values(src, ext[ln], f"<uvms:hydrodynamics link={ln!r}>",
+                                                      is_vehicle)))
+    mass, com, I = _merge(parts)
+    if mass <= 0:
+        src.fail(where, "missing <inertial> (a moving body needs mass)" if links[b["link"]].find("inertial") is None
+                 else "mass must be > 0")
+    _check_inertia(I, f"{src.name}: {where} (with its fixed children)")
+    d = {"mass": mass, "com": com.tolist(), ("inertia_com" if is_vehicle else "inertia"): I.tolist()}
+    for ln, R, p, h in hydro_parts:
+        if ln == b["link"]:
+            d.update(h)
+            continue
+        if set(h) - {"volume", "cob", "added_mass"} or np.ndim(h.get("added_mass", np.zeros((6, 6)))) != 2:
+            src.fail(f"<uvms:hydrodynamics link={ln!r}>", "a link on a fixed joint may carry only volume, "
+                     "cob and a 6x6 added_mass (put the rest on its moving parent)")
+        v0, v1 = d.get("volume", 0.0), h.get("volume", 0.0)
+        c0, c1 = np.array(d.get("cob", com)), p + R @ np.array(h.get("cob", np.zeros(3)))
+        if v0 + v1 > 0:
+            d["volume"], d["cob"] = v0 + v1, ((v0 * c0 + v1 * c1) / (v0 + v1)).tolist()
+        if "added_mass" in h:
+            A0 = np.array(d.get("added_mass", np.zeros((6, 6))), dtype=float)
+            A0 = np.diag(A0) if A0.ndim == 1 else A0
+            d["added_mass"] = (A0 + shift_spatial(np.array(h["added_mass"]), R, p)).tolist()
+    return d
+
+
+def _joint_data(src, j, L):
+    """Axis, friction (<dynamics>) and torque limit (<limit effort>) of a moving joint into L."""
+    jw = f"<joint name={j.get('name')!r}>"
+    ax_el = j.find("axis")
+    axis = src.floats(ax_el, "xyz", f"{jw} <axis>", 3) if ax_el is not None else np.array([1.0, 0, 0])
+    if not np.linalg.norm(axis) > 0:
+        src.fail(f"{jw} <axis>", "zero axis")
+    L["axis"] = axis.tolist()
+    dyn = j.find("dynamics")
+    if dyn is not None:
+        L.setdefault("friction_viscous", float(src.floats(dyn, "damping", f"{jw} <dynamics>", 1, [0.0])[0]))
+        L.setdefault("friction_coulomb", float(src.floats(dyn, "friction", f"{jw} <dynamics>", 1, [0.0])[0]))
+    lim = j.find("limit")
+    if "tau_max" not in L and lim is not None and lim.get("effort") is not None:
+        eff = float(src.floats(lim, "effort", f"{jw} <limit>", 1)[0])
+        if 0 < eff < EFFORT_UNLIMITED:                  # 0 means "unspecified" in many URDFs
+            L["tau_max"] = eff
+
+
+def _tool_frame(src, bodies, children, tool_link):
+    """(R, p) of the tool frame in the last body: a fixed descendant of it."""
+    last = bodies[-1]
+    cands = {ln: (R, p) for ln, R, p in last["members"][1:]}
+    if tool_link is not None:
+        if tool_link not in cands:
+            src.fail(f"tool_link={tool_link!r}", "not a link on a fixed joint after the last moving joint")
+        return cands[tool_link]
+    named = [ln for ln in TOOL_NAMES if ln in cands]
+    leaves = [ln for ln in cands if not children[ln]]
+    if named:
+        return cands[named[0]]
+    if len(leaves) == 1:
+        return cands[leaves[0]]
+    if not leaves:
+        return np.eye(3), np.zeros(3)
+    src.fail(f"<link name={last['link']!r}>", f"ambiguous tool frame (fixed leaves {', '.join(leaves)}); "
+                                              "name one 'end_effector' or pass tool_link=")
+
+
+def _tau(src, value, where, size):
+    try:
+        t = np.array(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        t = np.zeros(0)
+    if t.shape != (size,) or np.any(~(t > 0)):
+        src.fail(where, f"tau_max: expected {size} value(s) > 0 (inf allowed), got {value!r}")
+    return t
+
+
+def load_urdf(path, hydro=None, tool_link: str | None = None) -> Model:
+    """A `Model` from a URDF file (or URDF text), with hydrodynamics from its uvms extension
+    elements and/or `hydro` (dict or TOML path in the preset layout; overrides the file).
+    `tool_link` names the end-effector link when the fixed links after the last moving
+    joint do not make it unambiguous."""
+    src, root = _parse(path)
+    links, children, bodies = _tree(src, root)
+    ext = _extensions(src, root, links)
     hyd, hsrc = _read_hydro(hydro)
     for k in hyd:
         if k not in ("model", "vehicle", "arm", "notes"):
             raise ModelError(f"{hsrc}: unknown table [{k}] (expected model, vehicle, arm)")
-
-    def body_data(b, is_vehicle):
-        where = f"<link name={b['link']!r}>"
-        parts, hydro_parts = [], []
-        for ln, R, p in b["members"]:
-            inr = _link_inertial(src, links[ln])
-            if inr is not None and inr[0] > 0:
-                parts.append((inr[0], p + R @ inr[1], R @ inr[2] @ R.T))
-            if ln in ext:
-                hydro_parts.append((ln, R, p, _ext_values(src, ext[ln], f"<uvms:hydrodynamics link={ln!r}>",
-                                                          is_vehicle)))
-        own = _link_inertial(src, links[b["link"]])
-        mass, com, I = _merge(parts)
-        if mass <= 0:
-            src.fail(where, "missing <inertial> (a moving body needs mass)" if own is None
-                     else "mass must be > 0")
-        _check_inertia(I, f"{src.name}: {where} (with its fixed children)")
-        d = {"mass": mass, "com": com.tolist()}
-        d["inertia_com" if is_vehicle else "inertia"] = I.tolist()
-        for ln, R, p, h in hydro_parts:
-            if ln == b["link"]:
-                d.update(h)
-                continue
-            extra = set(h) - {"volume", "cob", "added_mass"}
-            if extra or (h.get("added_mass") is not None and np.ndim(h["added_mass"]) != 2):
-                src.fail(f"<uvms:hydrodynamics link={ln!r}>", "a link on a fixed joint may carry only volume, "
-                         "cob and a 6x6 added_mass (put the rest on its moving parent)")
-            v0, v1 = d.get("volume", 0.0), h.get("volume", 0.0)
-            c0 = np.array(d.get("cob", com))
-            c1 = p + R @ np.array(h.get("cob", np.zeros(3)))
-            if v0 + v1 > 0:
-                d["volume"], d["cob"] = v0 + v1, ((v0 * c0 + v1 * c1) / (v0 + v1)).tolist()
-            if "added_mass" in h:
-                A0 = np.array(d.get("added_mass", np.zeros((6, 6))), dtype=float)
-                A0 = np.diag(A0) if A0.ndim == 1 else A0
-                d["added_mass"] = (A0 + shift_spatial(np.array(h["added_mass"]), R, p)).tolist()
-        return d
-
-    veh = body_data(bodies[0], True)
     n = len(bodies) - 1
+    h_arm = hyd.get("arm", {})
+    if set(h_arm) - {"link"}:
+        raise ModelError(f"{hsrc}: [arm]: only [[arm.link]] tables are read (kinematics come from the URDF)")
+    h_links = h_arm.get("link", [])
+    if h_links and len(h_links) != n:
+        raise ModelError(f"{hsrc}: [[arm.link]]: {len(h_links)} tables for {n} moving joints")
+
     spec_model = {"name": root.get("name") or Path(src.name).stem}
     if "__model__" in ext:
         el = ext["__model__"]
@@ -441,72 +509,28 @@ def load_urdf(path, hydro=None, tool_link: str | None = None) -> Model:
                 src.fail("<uvms:model>", f"unknown attribute {k!r} (expected rho, gravity, coulomb_width)")
             spec_model[k] = float(src.floats(el, k, "<uvms:model>", 1)[0])
     _overlay(spec_model, hyd.get("model", {}), _MODEL_KEYS, f"{hsrc}: [model]")
+    veh = _body_data(src, links, ext, bodies[0], True)
     _overlay(veh, hyd.get("vehicle", {}), _VEHICLE_HYDRO, f"{hsrc}: [vehicle]", groups=[("buoyancy", "volume")])
-    h_links = hyd.get("arm", {}).get("link", [])
-    if set(hyd.get("arm", {})) - {"link"}:
-        raise ModelError(f"{hsrc}: [arm]: only [[arm.link]] hydrodynamic tables are read (kinematics come from the URDF)")
-    if h_links and len(h_links) != n:
-        raise ModelError(f"{hsrc}: [[arm.link]]: {len(h_links)} tables for {n} moving joints")
+    tau = list(_tau(src, veh.pop("tau_max", [math.inf] * 6), f"vehicle <link name={bodies[0]['link']!r}>", 6))
 
-    arm_links, joint_R, tau_q = [], [], []
+    arm_links = []
     for i, b in enumerate(bodies[1:]):
-        j = b["joint"]
-        jw = f"<joint name={j.get('name')!r}>"
-        L = body_data(b, False)
-        ax_el = j.find("axis")
-        axis = src.floats(ax_el, "xyz", f"{jw} <axis>", 3) if ax_el is not None else np.array([1.0, 0, 0])
-        if not np.linalg.norm(axis) > 0:
-            src.fail(f"{jw} <axis>", "zero axis")
-        dyn = j.find("dynamics")
-        if dyn is not None:
-            L.setdefault("friction_viscous", float(src.floats(dyn, "damping", f"{jw} <dynamics>", 1, [0.0])[0]))
-            L.setdefault("friction_coulomb", float(src.floats(dyn, "friction", f"{jw} <dynamics>", 1, [0.0])[0]))
-        tau = math.inf
-        lim = j.find("limit")
-        if lim is not None and lim.get("effort") is not None:
-            eff = float(src.floats(lim, "effort", f"{jw} <limit>", 1)[0])
-            tau = eff if 0 < eff < EFFORT_UNLIMITED else math.inf     # 0 = unspecified in many URDFs
-        tau = L.pop("tau_max", tau)
+        L = _body_data(src, links, ext, b, False)
+        _joint_data(src, b["joint"], L)
         if h_links:
             _overlay(L, dict(h_links[i]), _LINK_HYDRO, f"{hsrc}: [[arm.link]][{i}]",
                      groups=[("added_mass", "added_mass_linear", "added_mass_angular")])
-            tau = L.pop("tau_max", tau)
         L.pop("q0", None)
-        if not (isinstance(tau, (int, float)) and tau > 0):
-            src.fail(jw, f"tau_max must be > 0, got {tau!r}")
-        tau_q.append(float(tau))
-        joint_R.append(b["R"])
-        L.update(origin_xyz=b["p"].tolist(), origin_rpy=rot_to_rpy(b["R"]).tolist(), axis=axis.tolist())
+        tau += list(_tau(src, L.pop("tau_max", math.inf), f"<joint name={b['joint'].get('name')!r}>", 1))
+        L.update(origin_xyz=b["p"].tolist(), origin_rpy=rot_to_rpy(b["R"]).tolist())
         arm_links.append(L)
-
-    # Tool frame: a fixed descendant of the last body.
-    last = bodies[-1]
-    cands = {ln: (R, p) for ln, R, p in last["members"][1:]}
-    if tool_link is not None:
-        if tool_link not in cands:
-            src.fail(f"tool_link={tool_link!r}", "not a link on a fixed joint after the last moving joint")
-        tool = cands[tool_link]
-    else:
-        named = [ln for ln in TOOL_NAMES if ln in cands]
-        leaves = [ln for ln in cands if not children[ln]]
-        if named:
-            tool = cands[named[0]]
-        elif len(leaves) == 1:
-            tool = cands[leaves[0]]
-        elif not leaves:
-            tool = (np.eye(3), np.zeros(3))
-        else:
-            src.fail(f"<link name={last['link']!r}>", f"ambiguous tool frame (fixed leaves {', '.join(leaves)}); "
-                                                      "name one 'end_effector' or pass tool_link=")
-    tau_v = veh.pop("tau_max", [math.inf] * 6)
-    tau_v = np.array(tau_v, dtype=float).reshape(-1)
-    if tau_v.shape != (6,) or np.any(~(tau_v > 0)):
-        raise ModelError(f"{src.name}: vehicle tau_max: expected 6 values > 0")
+    tool_R, tool_p = _tool_frame(src, bodies, children, tool_link)
     spec = {"model": spec_model, "vehicle": veh,
-            "arm": {"kinematics": "urdf", "link": arm_links, "tool_xyz": tool[1].tolist(),
-                    "tool_rpy": rot_to_rpy(tool[0]).tolist()}}
+            "arm": {"kinematics": "urdf", "link": arm_links, "tool_xyz": tool_p.tolist(),
+                    "tool_rpy": rot_to_rpy(tool_R).tolist()}}
     model = build_model(spec, source=src.name)
-    arm = dataclasses.replace(model.arm, tool_R=jnp.asarray(tool[0]), tool_p=jnp.asarray(tool[1]),
-                              **({"joint_R": jnp.asarray(np.array(joint_R))} if n else {}))
-    act = dataclasses.replace(model.actuators, tau_max=jnp.asarray(np.concatenate([tau_v, tau_q])))
+    # keep the exact rotation matrices (build_model went through rpy)
+    arm = dataclasses.replace(model.arm, tool_R=jnp.asarray(tool_R), tool_p=jnp.asarray(tool_p),
+                              **({"joint_R": jnp.asarray(np.array([b["R"] for b in bodies[1:]]))} if n else {}))
+    act = dataclasses.replace(model.actuators, tau_max=jnp.asarray(np.array(tau)))
     return dataclasses.replace(model, arm=arm, actuators=act)
