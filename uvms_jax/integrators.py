@@ -1,4 +1,4 @@
-"""Time integration of the plant: RK4 and semi-implicit (symplectic) Euler, with sub-steps.
+"""Time integration of the plant: RK4, Heun (RK2) and semi-implicit Euler, with sub-steps.
 
 The state is x = (p, quat, ζ, q) with kinematics
 
@@ -18,7 +18,7 @@ from . import spatial as sp
 from .dynamics import forward_dynamics
 from .types import Current, Model, State
 
-METHODS = ("rk4", "euler")
+METHODS = ("rk4", "rk2", "euler")
 DEFAULT_METHOD = "rk4"
 DEFAULT_SUBSTEPS = 1
 
@@ -58,6 +58,17 @@ def rk4_step(model: Model, state: State, tau, h, current: Current | None = None)
     return State(p=out.p, quat=sp.quat_normalize(out.quat), nu=out.nu, q=out.q, qd=out.qd)
 
 
+def rk2_step(model: Model, state: State, tau, h, current: Current | None = None) -> State:
+    """Heun's method (explicit trapezoid, 2nd order, two evaluations of the dynamics):
+
+        k1 = f(x),  k2 = f(x + h k1),  x⁺ = x + h (k1 + k2) / 2
+    """
+    k1 = state_derivative(model, state, tau, current)
+    k2 = state_derivative(model, _axpy(h, k1, state), tau, current)
+    out = _axpy(0.5 * h, k2, _axpy(0.5 * h, k1, state))
+    return State(p=out.p, quat=sp.quat_normalize(out.quat), nu=out.nu, q=out.q, qd=out.qd)
+
+
 def euler_step(model: Model, state: State, tau, h, current: Current | None = None) -> State:
     """Semi-implicit Euler: velocities first, then the pose with the new velocities;
     the attitude update is the exact rotation quat ⊗ exp(h ω⁺)."""
@@ -72,7 +83,7 @@ def euler_step(model: Model, state: State, tau, h, current: Current | None = Non
 
 def step(model: Model, state: State, tau, dt, current: Current | None = None,
          method: str = DEFAULT_METHOD, substeps: int = DEFAULT_SUBSTEPS) -> State:
-    """Advance one control period dt with `substeps` plant steps of `method` ('rk4' | 'euler').
+    """Advance one control period dt with `substeps` plant steps of `method` ('rk4' | 'rk2' | 'euler').
 
     `method` and `substeps` are static (Python values): they shape the compiled program.
     """
@@ -80,7 +91,7 @@ def step(model: Model, state: State, tau, dt, current: Current | None = None,
         raise ValueError(f"unknown integrator {method!r} (choose from {', '.join(METHODS)})")
     if int(substeps) < 1:
         raise ValueError(f"substeps must be >= 1, got {substeps}")
-    f = rk4_step if method == "rk4" else euler_step
+    f = {"rk4": rk4_step, "rk2": rk2_step, "euler": euler_step}[method]
     h = dt / substeps
     for _ in range(int(substeps)):
         state = f(model, state, tau, h, current)
