@@ -51,10 +51,13 @@ def measure_plant(model, batch, dtype, steps, repeats, method="rk4", substeps=1)
     import jax.numpy as jnp
     import uvms_jax as u
     from uvms_jax import integrators
-    m = u.broadcast_model(u.cast(model, dtype), 1)
-    s0 = _initial_states(model, batch, dtype)
-    tau = jnp.zeros((model.nv, batch), dtype)
-    current = u.Current(velocity=jnp.asarray(CURRENT, dtype)[:, None], acceleration=jnp.zeros((3, 1), dtype))
+    from .devices import batch_mesh, replicate, shard_trailing
+    mesh = batch_mesh(batch)
+    m = replicate(u.broadcast_model(u.cast(model, dtype), 1), mesh)
+    s0 = shard_trailing(_initial_states(model, batch, dtype), mesh)
+    tau = shard_trailing(jnp.zeros((model.nv, batch), dtype), mesh)
+    current = replicate(u.Current(velocity=jnp.asarray(CURRENT, dtype)[:, None],
+                                  acceleration=jnp.zeros((3, 1), dtype)), mesh)
 
     def run(m, s, tau, current):
         return integrators.rollout(m, s, tau, DT, steps, current, method, substeps)
@@ -71,7 +74,7 @@ def measure_plant(model, batch, dtype, steps, repeats, method="rk4", substeps=1)
         jax.block_until_ready(out)
         times.append(time.perf_counter() - t0)
     finite = bool(np.all(np.isfinite(np.asarray(out.p))))
-    return batch * steps / statistics.median(times), compile_s, finite
+    return batch * steps / statistics.median(times), compile_s, finite, mesh.size
 
 
 def measure_baseline(model, steps, repeats=3):
@@ -109,8 +112,10 @@ def run(args) -> int:
     for d in dtypes:
         if d not in ("float32", "float64"):
             raise UsageError(f"--dtypes: unknown dtype {d!r} (float32 or float64)")
-    if "float64" in dtypes and not jax.config.jax_enable_x64:
-        jax.config.update("jax_enable_x64", True)   # the CLI may turn it on; the library never does
+    # float64 is needed for the float64 rows and for the baseline agreement check; every array
+    # of the float32 rows is cast explicitly, so they stay float32 (the CLI may do this; the
+    # library never does)
+    jax.config.update("jax_enable_x64", True)
     for flag in ("steps", "repeats", "substeps"):
         if getattr(args, flag) < 1:
             raise UsageError(f"--{flag} must be >= 1")
@@ -131,9 +136,10 @@ def run(args) -> int:
     for d in dtypes:
         dtype = np.float32 if d == "float32" else np.float64
         for b in batches:
-            sps, cs, finite = measure_plant(model, b, dtype, args.steps, args.repeats, args.integrator, args.substeps)
+            sps, cs, finite, ndev = measure_plant(model, b, dtype, args.steps, args.repeats,
+                                                  args.integrator, args.substeps)
             row = {"what": "plant", "dtype": d, "batch": b, "steps_per_s": sps, "compile_s": cs,
-                   "finite": finite}
+                   "devices": ndev, "finite": finite}
             if baseline:
                 row["speedup_vs_baseline"] = sps / baseline["steps_per_s"]
             results.append(row)

@@ -104,6 +104,8 @@ def resolve_model(args):
 
 
 def main(argv=None) -> int:
+    from .devices import configure_host_devices
+    configure_host_devices()          # before JAX starts: one host device per core
     parser = build_parser()
     try:
         args = parser.parse_args(argv)

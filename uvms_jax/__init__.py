@@ -2,6 +2,7 @@
 
 from .types import (Actuators, Arm, Current, Model, State, Vehicle, broadcast_model, cast, dry,
                     vehicle_mass_matrix)
+from .urdf import load_urdf, export_urdf
 from .io import ModelError, PRESETS, DEFAULT_PRESET, load_preset, load_model_file, build_model
 from .dynamics import bias_forces, forward_dynamics, inverse_dynamics, mass_matrix
 

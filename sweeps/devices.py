@@ -1,0 +1,50 @@
+"""Devices for batch work: one host device per CPU core, and the batch axis sharded over all.
+
+On CPU, XLA runs one small program on one thread; splitting the batch over one host
+device per core (`--xla_force_host_platform_device_count`) uses every core. This must
+be set before JAX starts, so the CLI calls `configure_host_devices()` first thing.
+A GPU or TPU platform is unaffected (the flag only shapes the CPU platform).
+"""
+
+from __future__ import annotations
+
+import os
+
+
+def configure_host_devices(count: int | None = None) -> None:
+    """Ask XLA for `count` (default: the CPU count) host devices, unless XLA_FLAGS sets it."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_force_host_platform_device_count" in flags:
+        return
+    if count is None:
+        count = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={max(1, count)}".strip()
+
+
+def batch_mesh(batch: int):
+    """A 1-D mesh over the largest number of devices that divides `batch`."""
+    import jax
+    import numpy as np
+    from jax.sharding import Mesh
+    devs = jax.devices()
+    k = len(devs)
+    while batch % k:
+        k -= 1
+    return Mesh(np.array(devs[:k]), ("batch",))
+
+
+def shard_trailing(tree, mesh):
+    """Place every leaf with its LAST axis split over the mesh (leading-component layout)."""
+    import jax
+    from jax.sharding import NamedSharding, PartitionSpec as P
+
+    def put(x):
+        spec = P(*([None] * (x.ndim - 1) + ["batch"])) if x.ndim and x.shape[-1] % mesh.size == 0 and x.shape[-1] > 1 else P()
+        return jax.device_put(x, NamedSharding(mesh, spec))
+    return jax.tree_util.tree_map(put, tree)
+
+
+def replicate(tree, mesh):
+    import jax
+    from jax.sharding import NamedSharding, PartitionSpec as P
+    return jax.device_put(tree, NamedSharding(mesh, P()))
