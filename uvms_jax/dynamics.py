@@ -83,8 +83,12 @@ def _bodies(model: Model, state: State, current: Current | None):
 
     for i in range(model.n_joints):
         qi, qdi = state.q[i], state.qd[i]
-        axis = arm.axis[i] * jnp.ones_like(v[:3])
-        R = sp.matmul(arm.joint_R[i] * jnp.ones_like(R_IB), sp.axis_angle(axis, qi))
+        if model.joint_axes_z:       # revolute-z joint (every loaded model): S = e_6, cheaper
+            axis = jnp.concatenate([jnp.zeros_like(v[:2]), jnp.ones_like(v[:1])])
+            R = sp.matmul(arm.joint_R[i] * jnp.ones_like(R_IB), sp.rot_z(qi))
+        else:
+            axis = arm.axis[i] * jnp.ones_like(v[:3])
+            R = sp.matmul(arm.joint_R[i] * jnp.ones_like(R_IB), sp.axis_angle(axis, qi))
         p = arm.joint_p[i] * jnp.ones_like(v[:3])
         S = jnp.concatenate([jnp.zeros_like(axis), axis])
         vJ = S * qdi[None]

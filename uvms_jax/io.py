@@ -10,11 +10,13 @@ A model file has four tables (SI units, body frames FRD, NED inertial frame)::
                origin or given at `damping_point`), tau_max (6)
     [vehicle.thrusters] (optional)  positions (m x 3), directions (m x 3), f_min, f_max
     [arm]      kinematics = "dh" | "urdf", base_xyz, base_rpy (frame 0 in B),
-               tool_xyz, tool_rpy (urdf only: end-effector frame in the last link)
+               tool_xyz, tool_rpy | tool_R (urdf only: end-effector frame in the last link)
     [[arm.link]] one per joint, base to tip:
         dh:   a, alpha, d, theta_offset       (standard DH, θ_i = q_i + theta_offset;
               link data in DH frame i, points measured from origin i−1, as Simurv)
-        urdf: origin_xyz, origin_rpy, axis    (joint origin in the parent link frame)
+        urdf: origin_xyz, origin_rpy | origin_R, axis  (joint origin in the parent link frame;
+              link frames are re-oriented at load so that every axis is +z: the canonical
+              link frame is the URDF one times R_a, R_a e_z = axis)
         mass, com, inertia (3x3 or 3 diagonal, about the COM), volume, cob,
         added_mass_linear (3), added_mass_angular (3) (diagonal, at the COM, link axes)
         or added_mass (6x6 about the link origin), drag_linear (3), drag_quadratic (3),
@@ -57,6 +59,33 @@ def _rpy(rpy):
     Ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
     Rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
     return Rz @ Ry @ Rx
+
+
+def _z_to(axis):
+    """A rotation R_a with R_a e_z = axis (unit): identity for +z, Rx(pi) for -z, else the
+    shortest rotation (Rodrigues about e_z x axis)."""
+    z = np.array([0.0, 0.0, 1.0])
+    c = float(axis @ z)
+    if c > 1 - 1e-15:
+        return np.eye(3)
+    if c < -1 + 1e-15:
+        return _rot_x(math.pi)
+    k = np.cross(z, axis)
+    s = np.linalg.norm(k)
+    K = _skew(k / s)
+    return np.eye(3) + s * K + (1 - c) * K @ K
+
+
+def _rotation(t, key_R, key_rpy):
+    """A rotation given as a matrix `key_R` (checked orthonormal) or as URDF rpy `key_rpy`."""
+    if t.has(key_R):
+        if t.has(key_rpy):
+            raise ModelError(f"{t.where}: give {key_R} or {key_rpy}, not both")
+        R = t.array(key_R, [(3, 3)])
+        if not (np.allclose(R @ R.T, np.eye(3), atol=1e-9) and np.linalg.det(R) > 0):
+            t._fail(key_R, "is not a rotation matrix")
+        return R
+    return _rpy(t.array(key_rpy, [(3,)], default=np.zeros(3)))
 
 
 def _rot_x(a):
@@ -180,7 +209,7 @@ def build_model(spec: dict, source: str = "model") -> Model:
                           f_max=jnp.asarray(f_max))
     return Model(vehicle=vehicle, arm=arm, actuators=actuators, rho=jnp.asarray(rho),
                  gravity=jnp.asarray(gravity), coulomb_width=jnp.asarray(coulomb_width),
-                 name=name, n_joints=n, wet=True)
+                 name=name, n_joints=n, wet=True, joint_axes_z=True)
 
 
 def _build_vehicle(t: _Table, rho, gravity):
@@ -261,6 +290,7 @@ def _build_arm(arm_spec, source):
                             "drag_point", "friction_viscous", "friction_coulomb")}
     tau_q = []
     prev_R, prev_p = base_R, base_p          # fixed part before the next joint's rotation
+    R_prev_a = np.eye(3)
     for i, spec in enumerate(links):
         L = _Table(spec, f"{t.where}.link[{i}]")
         if kin == "dh":
@@ -270,16 +300,22 @@ def _build_arm(arm_spec, source):
             R_li = _rot_x(alpha)                   # DH frame i axes in link-frame coordinates
             prev_R, prev_p = R_li, np.array([a, 0.0, d])
         else:
-            jR = _rpy(L.array("origin_rpy", [(3,)], default=np.zeros(3)))
+            jR = _rotation(L, "origin_R", "origin_rpy")
             jp = L.array("origin_xyz", [(3,)], default=np.zeros(3))
             if i == 0:
                 jR, jp = base_R @ jR, base_p + base_R @ jp
+            else:                                  # parent given in its URDF frame L_{i-1}
+                jR, jp = R_prev_a.T @ jR, R_prev_a.T @ jp
             axis = L.array("axis", [(3,)], default=[0.0, 0.0, 1.0])
             nrm = np.linalg.norm(axis)
             if nrm <= 0:
                 L._fail("axis", "zero axis")
-            axis = axis / nrm
-            R_li = np.eye(3)
+            # canonical link frame L' = L R_a with R_a e_z = axis, so every joint turns about +z
+            R_a = _z_to(axis / nrm)
+            jR = jR @ R_a
+            R_li = R_a.T                           # URDF link-frame data -> canonical frame
+            R_prev_a = R_a
+            axis = np.array([0.0, 0.0, 1.0])
         mass = L.number("mass", positive=True)
         com = R_li @ L.array("com", [(3,)])
         I = R_li @ L.inertia("inertia") @ R_li.T
@@ -301,6 +337,8 @@ def _build_arm(arm_spec, source):
         rows["volume"].append(vol)
         rows["cob"].append(cob)
         rows["added_mass"].append(M_A)
+        # per-axis drag coefficients follow the axes through |R| (exact for the axis
+        # permutations of DH alphas of 0, ±pi/2, pi and of URDF axes along ±x, ±y, ±z)
         rows["drag_linear"].append(np.abs(R_li) @ L.array("drag_linear", [(3,)], default=np.zeros(3), nonneg=True))
         rows["drag_quadratic"].append(np.abs(R_li) @ L.array("drag_quadratic", [(3,)], default=np.zeros(3), nonneg=True))
         rows["drag_quadratic_norm"].append(L.number("drag_quadratic_norm", 0.0, nonneg=True))
@@ -311,8 +349,8 @@ def _build_arm(arm_spec, source):
     if kin == "dh":
         tool_R, tool_p = prev_R, prev_p
     else:
-        tool_R = _rpy(t.array("tool_rpy", [(3,)], default=np.zeros(3)))
-        tool_p = t.array("tool_xyz", [(3,)], default=np.zeros(3))
+        tool_R = R_prev_a.T @ _rotation(t, "tool_R", "tool_rpy")
+        tool_p = R_prev_a.T @ t.array("tool_xyz", [(3,)], default=np.zeros(3))
     n = len(links)
     shapes = {"joint_R": (0, 3, 3), "joint_p": (0, 3), "axis": (0, 3), "mass": (0,), "com": (0, 3),
               "inertia": (0, 3, 3), "volume": (0,), "cob": (0, 3), "added_mass": (0, 6, 6),

@@ -82,10 +82,16 @@ def block(A, B, C, D):
 # --- rotations ----------------------------------------------------------------
 
 def axis_angle(axis, angle):
-    """Rodrigues: R = I + sin(q) S(a) + (1 - cos(q)) S(a)^2 for a unit axis a (3, *b)."""
+    """Rodrigues: R = c I + s S(a) + (1 − c) a aᵀ for a unit axis a (3, *b), written entry
+    by entry (the products a_i a_j depend on the model only and are hoisted by XLA)."""
     s, c = jnp.sin(angle), jnp.cos(angle)
-    S = skew(axis * jnp.ones_like(angle)[None])
-    return eye_like(S[0], 3) + s * S + (1.0 - c) * matmul(S, S)
+    t = 1.0 - c
+    x, y, z = axis[0], axis[1], axis[2]
+    return jnp.stack([
+        jnp.stack([c + x * x * t, x * y * t - z * s, x * z * t + y * s]),
+        jnp.stack([x * y * t + z * s, c + y * y * t, y * z * t - x * s]),
+        jnp.stack([x * z * t - y * s, y * z * t + x * s, c + z * z * t]),
+    ])
 
 
 def rot_x(a):

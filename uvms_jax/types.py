@@ -125,6 +125,7 @@ class Model:
     name: str = static("")
     n_joints: int = static(0)
     wet: bool = static(True)
+    joint_axes_z: bool = static(False)   # every arm.axis is +z: the dynamics use Rz(q), S = e_6
 
     @property
     def nv(self) -> int:

@@ -522,15 +522,12 @@ def load_urdf(path, hydro=None, tool_link: str | None = None) -> Model:
                      groups=[("added_mass", "added_mass_linear", "added_mass_angular")])
         L.pop("q0", None)
         tau += list(_tau(src, L.pop("tau_max", math.inf), f"<joint name={b['joint'].get('name')!r}>", 1))
-        L.update(origin_xyz=b["p"].tolist(), origin_rpy=rot_to_rpy(b["R"]).tolist())
+        L.update(origin_xyz=b["p"].tolist(), origin_R=np.asarray(b["R"]).tolist())
         arm_links.append(L)
     tool_R, tool_p = _tool_frame(src, bodies, children, tool_link)
     spec = {"model": spec_model, "vehicle": veh,
             "arm": {"kinematics": "urdf", "link": arm_links, "tool_xyz": tool_p.tolist(),
-                    "tool_rpy": rot_to_rpy(tool_R).tolist()}}
+                    "tool_R": np.asarray(tool_R).tolist()}}
     model = build_model(spec, source=src.name)
-    # keep the exact rotation matrices (build_model went through rpy)
-    arm = dataclasses.replace(model.arm, tool_R=jnp.asarray(tool_R), tool_p=jnp.asarray(tool_p),
-                              **({"joint_R": jnp.asarray(np.array([b["R"] for b in bodies[1:]]))} if n else {}))
     act = dataclasses.replace(model.actuators, tau_max=jnp.asarray(np.array(tau)))
-    return dataclasses.replace(model, arm=arm, actuators=act)
+    return dataclasses.replace(model, actuators=act)
