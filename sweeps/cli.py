@@ -13,6 +13,10 @@ import argparse
 import sys
 
 EXIT_USAGE = 2
+# the integrator defaults, without importing JAX before the host devices are configured
+METHODS = ("rk4", "rk2", "euler")
+DEFAULT_METHOD = "rk2"
+DEFAULT_SUBSTEPS = 1
 
 
 class UsageError(Exception):
@@ -56,8 +60,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="hold: station-keeping PD (default); none: free motion")
     s.add_argument("--duration", type=float, default=20.0, help="seconds of simulated time (default 20)")
     s.add_argument("--dt", type=float, default=0.01, help="control period [s] (default 0.01)")
-    s.add_argument("--integrator", default="rk4", choices=["rk4", "rk2", "euler"], help="plant integrator (default rk4)")
-    s.add_argument("--substeps", type=int, default=1, help="plant sub-steps per control period (default 1)")
+    s.add_argument("--integrator", default=DEFAULT_METHOD, choices=METHODS,
+                   help=f"plant integrator: rk4, rk2 (Heun) or euler (semi-implicit) (default {DEFAULT_METHOD})")
+    s.add_argument("--substeps", type=int, default=DEFAULT_SUBSTEPS,
+                   help=f"plant sub-steps per control period (default {DEFAULT_SUBSTEPS})")
     s.add_argument("--offset", type=float, nargs=3, default=[0.5, -0.3, 0.2], metavar=("X", "Y", "Z"),
                    help="initial position error from the held set-point [m] (default 0.5 -0.3 0.2)")
     s.add_argument("--current", type=float, nargs=3, default=[0.0, 0.0, 0.0], metavar=("VX", "VY", "VZ"),
@@ -74,8 +80,10 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--dtypes", default="float32,float64", help="comma-separated: float32, float64")
     b.add_argument("--steps", type=int, default=200, help="control periods per timed run (default 200)")
     b.add_argument("--repeats", type=int, default=5, help="timed runs per point; the median is reported")
-    b.add_argument("--integrator", default="rk4", choices=["rk4", "rk2", "euler"])
-    b.add_argument("--substeps", type=int, default=1)
+    b.add_argument("--integrator", default=DEFAULT_METHOD, choices=METHODS,
+                   help=f"plant integrator (default {DEFAULT_METHOD})")
+    b.add_argument("--substeps", type=int, default=DEFAULT_SUBSTEPS,
+                   help=f"plant sub-steps per control period (default {DEFAULT_SUBSTEPS})")
     b.add_argument("--baseline-steps", type=int, default=100,
                    help="steps of the NumPy + Pinocchio baseline loop (0 skips it)")
 

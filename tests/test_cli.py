@@ -81,3 +81,11 @@ def test_bench_writes_contract_json(capsys, tmp_path):
     assert b["baseline"]["agreement_rel"] < 1e-10       # the two implementations agree (float64)
     row = b["results"][0]
     assert row["what"] == "plant" and row["batch"] == 2 and row["steps_per_s"] > 0 and row["compile_s"] > 0
+
+
+def test_cli_integrator_defaults_match_the_library():
+    # the CLI keeps copies so that it need not import JAX before configuring host devices
+    from sweeps import cli
+    from uvms_jax import integrators
+    assert cli.METHODS == integrators.METHODS
+    assert (cli.DEFAULT_METHOD, cli.DEFAULT_SUBSTEPS) == (integrators.DEFAULT_METHOD, integrators.DEFAULT_SUBSTEPS)

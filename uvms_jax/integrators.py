@@ -19,7 +19,10 @@ from .dynamics import forward_dynamics
 from .types import Current, Model, State
 
 METHODS = ("rk4", "rk2", "euler")
-DEFAULT_METHOD = "rk4"
+# The default: Heun at one sub-step per 0.01 s control period. Over 20 s of free motion of
+# the default preset its vehicle position stays within 0.01 mm of RK4 at 1 ms steps
+# (tests/test_integrators.py), at half the cost of RK4 (which is 4e-7 mm off).
+DEFAULT_METHOD = "rk2"
 DEFAULT_SUBSTEPS = 1
 
 
@@ -35,38 +38,37 @@ def _axpy(h, dx: State, x: State) -> State:
     return jax.tree_util.tree_map(lambda a, b: b + h * a, dx, x)
 
 
-def rk4_step(model: Model, state: State, tau, h, current: Current | None = None) -> State:
-    """One classical Runge–Kutta step of length h.
+def _chained_rk(model, state, tau, h, current, c, b):
+    """Explicit Runge–Kutta whose stage s uses only the previous stage:
 
-    The four stages  k_s = f(x + c_s h k_{s-1}),  x⁺ = x + h Σ b_s k_s  with
-    c = (0, ½, ½, 1), b = (1, 2, 2, 1)/6 run as a `lax.scan` over the stages, so the
-    compiled program holds one copy of the dynamics instead of four (compile time).
-    """
+        k_s = f(x + c_s h k_{s-1}),   x⁺ = x + h Σ b_s k_s
+
+    run as a `lax.scan` over the stages so the compiled program holds one copy of the
+    dynamics (compile time stays flat in the number of stages)."""
     dtype = state.nu.dtype
-    c = jnp.array([0.0, 0.5, 0.5, 1.0], dtype)
-    b = jnp.array([1.0, 2.0, 2.0, 1.0], dtype) / 6.0
+    cb = (jnp.asarray(c, dtype), jnp.asarray(b, dtype))
 
-    def stage(carry, cb):
+    def stage(carry, cb_s):
         acc, k_prev = carry
-        c_s, b_s = cb
+        c_s, b_s = cb_s
         k = state_derivative(model, _axpy(c_s * h, k_prev, state), tau, current)
         return (_axpy(b_s, k, acc), k), None
 
     zero = jax.tree_util.tree_map(jnp.zeros_like, state)
-    (dx, _), _ = jax.lax.scan(stage, (zero, zero), (c, b))
+    (dx, _), _ = jax.lax.scan(stage, (zero, zero), cb)
     out = _axpy(h, dx, state)
     return State(p=out.p, quat=sp.quat_normalize(out.quat), nu=out.nu, q=out.q, qd=out.qd)
 
 
-def rk2_step(model: Model, state: State, tau, h, current: Current | None = None) -> State:
-    """Heun's method (explicit trapezoid, 2nd order, two evaluations of the dynamics):
+def rk4_step(model: Model, state: State, tau, h, current: Current | None = None) -> State:
+    """Classical Runge–Kutta (4th order): c = (0, ½, ½, 1), b = (1, 2, 2, 1)/6."""
+    return _chained_rk(model, state, tau, h, current, (0.0, 0.5, 0.5, 1.0), (1 / 6, 1 / 3, 1 / 3, 1 / 6))
 
-        k1 = f(x),  k2 = f(x + h k1),  x⁺ = x + h (k1 + k2) / 2
-    """
-    k1 = state_derivative(model, state, tau, current)
-    k2 = state_derivative(model, _axpy(h, k1, state), tau, current)
-    out = _axpy(0.5 * h, k2, _axpy(0.5 * h, k1, state))
-    return State(p=out.p, quat=sp.quat_normalize(out.quat), nu=out.nu, q=out.q, qd=out.qd)
+
+def rk2_step(model: Model, state: State, tau, h, current: Current | None = None) -> State:
+    """Heun's method (explicit trapezoid, 2nd order): k1 = f(x), k2 = f(x + h k1),
+    x⁺ = x + h (k1 + k2) / 2."""
+    return _chained_rk(model, state, tau, h, current, (0.0, 1.0), (0.5, 0.5))
 
 
 def euler_step(model: Model, state: State, tau, h, current: Current | None = None) -> State:
