@@ -35,10 +35,27 @@ class _Body:
     p: object        # (3,) this origin in parent coordinates (vehicle: unused)
     v: object        # (6,) twist in body coordinates
     c: object        # (6,) velocity-product acceleration v ×_m (S q̇) (zero for the vehicle)
-    S: object        # (6,) joint motion subspace [0; axis] (links only)
+    S: object        # (6,) joint motion subspace [0; axis]; None means e_6 (revolute z)
     I: object        # (6, 6) total inertia I_RB + M_A
     bias: object     # (6,) p_i
     tau_f: object    # () joint friction torque (links only)
+
+
+def _S_dot(S, f):
+    """Sᵀ f for a motion subspace S (None = e_6)."""
+    return f[5] if S is None else sp.dot(S, f)
+
+
+def _S_times(S, x, like):
+    """S x for a scalar x (*b) -> (6, *b) (None = e_6)."""
+    if S is None:
+        return jnp.concatenate([jnp.zeros_like(like[:5]), (x * jnp.ones_like(like[0]))[None]])
+    return S * x[None]
+
+
+def _I_S(I, S):
+    """I S for a 6x6 inertia (None = e_6: the last column)."""
+    return I[:, 5] if S is None else sp.matvec(I, S)
 
 
 def _barrier(x):
@@ -84,14 +101,14 @@ def _bodies(model: Model, state: State, current: Current | None):
     for i in range(model.n_joints):
         qi, qdi = state.q[i], state.qd[i]
         if model.joint_axes_z:       # revolute-z joint (every loaded model): S = e_6, cheaper
-            axis = jnp.concatenate([jnp.zeros_like(v[:2]), jnp.ones_like(v[:1])])
+            S = None
             R = sp.matmul(arm.joint_R[i] * jnp.ones_like(R_IB), sp.rot_z(qi))
         else:
             axis = arm.axis[i] * jnp.ones_like(v[:3])
+            S = jnp.concatenate([jnp.zeros_like(axis), axis])
             R = sp.matmul(arm.joint_R[i] * jnp.ones_like(R_IB), sp.axis_angle(axis, qi))
         p = arm.joint_p[i] * jnp.ones_like(v[:3])
-        S = jnp.concatenate([jnp.zeros_like(axis), axis])
-        vJ = S * qdi[None]
+        vJ = _S_times(S, qdi, v)
         v = sp.motion_to_child(R, p, bodies[-1].v) + vJ
         c = sp.motion_cross(v, vJ)
         k = sp.matTvec(R, k)
@@ -107,9 +124,8 @@ def _bodies(model: Model, state: State, current: Current | None):
             ext = ext + hydro.link_drag(arm.drag_linear[i], arm.drag_quadratic[i],
                                         arm.drag_quadratic_norm[i], arm.drag_point[i], v_r)
             tau_f = tau_f + arm.friction_coulomb[i] * jnp.tanh(qdi / model.coulomb_width)
-        R, p, v, c, S, I, bias, tau_f, k, vc, ac = _barrier(
-            (R, p, v, c, S, I_RB + M_A, _body_bias(I_RB, M_A, v, vc, ac, ext, wet), tau_f, k, vc, ac))
-        bodies.append(_Body(R=R, p=p, v=v, c=c, S=S, I=I, bias=bias, tau_f=tau_f))
+        bias, tau_f, k, vc, ac = _barrier((_body_bias(I_RB, M_A, v, vc, ac, ext, wet), tau_f, k, vc, ac))
+        bodies.append(_Body(R=R, p=p, v=v, c=c, S=S, I=I_RB + M_A, bias=bias, tau_f=tau_f))
     return bodies
 
 
@@ -119,13 +135,13 @@ def inverse_dynamics(model: Model, state: State, zeta_dot, current: Current | No
     a = [zeta_dot[:6]]
     f = [sp.matvec(bodies[0].I, a[0]) + bodies[0].bias]
     for i, b in enumerate(bodies[1:], start=1):
-        ai = sp.motion_to_child(b.R, b.p, a[-1]) + b.S * zeta_dot[5 + i][None] + b.c
+        ai = sp.motion_to_child(b.R, b.p, a[-1]) + _S_times(b.S, zeta_dot[5 + i], a[-1]) + b.c
         a.append(ai)
         f.append(sp.matvec(b.I, ai) + b.bias)
     tau_q = [None] * model.n_joints
     for i in range(model.n_joints, 0, -1):
         b = bodies[i]
-        tau_q[i - 1] = sp.dot(b.S, f[i]) + b.tau_f
+        tau_q[i - 1] = _S_dot(b.S, f[i]) + b.tau_f
         f[i - 1] = f[i - 1] + sp.force_to_parent(b.R, b.p, f[i])
     return jnp.concatenate([f[0]] + [t[None] for t in tau_q])
 
@@ -149,17 +165,18 @@ def mass_matrix(model: Model, state: State):
         for c in range(6):
             M[r][c] = Ic[0][r, c]
     for j in range(n, 0, -1):
-        F = sp.matvec(Ic[j], bodies[j].S)
-        M[5 + j][5 + j] = sp.dot(bodies[j].S, F)
+        F = _I_S(Ic[j], bodies[j].S)
+        M[5 + j][5 + j] = _S_dot(bodies[j].S, F)
         i = j
         while i > 0:
             F = sp.force_to_parent(bodies[i].R, bodies[i].p, F)
             i -= 1
             if i > 0:
-                M[5 + i][5 + j] = M[5 + j][5 + i] = sp.dot(bodies[i].S, F)
+                M[5 + i][5 + j] = M[5 + j][5 + i] = _S_dot(bodies[i].S, F)
         for r in range(6):
             M[r][5 + j] = M[5 + j][r] = F[r]
-    return jnp.stack([jnp.stack(row) for row in M])
+    shape = jnp.broadcast_shapes(*[jnp.shape(x) for row in M for x in row])
+    return jnp.stack([jnp.stack([jnp.broadcast_to(x, shape) for x in row]) for row in M])
 
 
 def forward_dynamics(model: Model, state: State, tau, current: Current | None = None):
@@ -171,9 +188,9 @@ def forward_dynamics(model: Model, state: State, tau, current: Current | None = 
     U, D, u = [None] * (n + 1), [None] * (n + 1), [None] * (n + 1)
     for i in range(n, 0, -1):
         b = bodies[i]
-        U[i] = sp.matvec(IA[i], b.S)                       # U = I^A S
-        D[i] = sp.dot(b.S, U[i])                           # D = S^T U
-        u[i] = tau[5 + i] - b.tau_f - sp.dot(b.S, pA[i])   # u = τ − S^T p^A
+        U[i] = _I_S(IA[i], b.S)                            # U = I^A S
+        D[i] = _S_dot(b.S, U[i])                           # D = S^T U
+        u[i] = tau[5 + i] - b.tau_f - _S_dot(b.S, pA[i])   # u = τ − S^T p^A
         Ia = IA[i] - sp.outer(U[i], U[i]) / D[i]           # I^a = I^A − U U^T / D
         pa = pA[i] + sp.matvec(Ia, b.c) + U[i] * (u[i] / D[i])[None]
         IA[i - 1] = IA[i - 1] + sp.inertia_to_parent(Ia, b.R, b.p)
@@ -185,6 +202,6 @@ def forward_dynamics(model: Model, state: State, tau, current: Current | None = 
         b = bodies[i]
         a_p = sp.motion_to_child(b.R, b.p, a) + b.c
         qdd = (u[i] - sp.dot(U[i], a_p)) / D[i]
-        a, qdd = _barrier((a_p + b.S * qdd[None], qdd))
+        a, qdd = _barrier((a_p + _S_times(b.S, qdd, a_p), qdd))
         out.append(qdd[None])
     return jnp.concatenate(out)
