@@ -89,3 +89,22 @@ def test_cli_integrator_defaults_match_the_library():
     from uvms_jax import integrators
     assert cli.METHODS == integrators.METHODS
     assert (cli.DEFAULT_METHOD, cli.DEFAULT_SUBSTEPS) == (integrators.DEFAULT_METHOD, integrators.DEFAULT_SUBSTEPS)
+
+
+@pytest.mark.parametrize("body, needle", [
+    ('<joint name="j1" type="prismatic"><parent link="base"/><child link="l1"/><axis xyz="0 0 1"/>'
+     '<limit effort="1" velocity="1" lower="0" upper="1"/></joint>', "prismatic"),
+    ('<joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><axis xyz="0 0 1"/>'
+     '<limit effort="1" velocity="1" lower="0" upper="1"/></joint>', "inertial"),
+])
+def test_bad_urdf_exits_2(capsys, tmp_path, body, needle):
+    base = ('<link name="base"><inertial><mass value="10"/>'
+            '<inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="1"/></inertial></link>')
+    l1 = '<link name="l1"/>' if needle == "inertial" else (
+        '<link name="l1"><inertial><mass value="1"/>'
+        '<inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="1"/></inertial></link>')
+    path = tmp_path / "bad.urdf"
+    path.write_text(f'<robot name="r">{base}{l1}{body}</robot>')
+    rc, _, err = run(capsys, "simulate", "--model", str(path), "--duration", "0.05")
+    lines = [l for l in err.splitlines() if l.strip()]
+    assert rc == 2 and len(lines) == 1 and needle in lines[0], err
