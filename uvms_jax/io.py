@@ -42,6 +42,13 @@ PRESETS = ("phoenix_smart3s", "romeo_maris", "bluerov2_heavy_alpha5")
 DEFAULT_PRESET = "phoenix_smart3s"
 
 
+def _leaf(x):
+    """A strongly typed float array leaf (float64 data; float32 when x64 is off). Python
+    scalars would give weakly typed leaves, and a later strongly typed replacement would
+    then retrace every jitted function."""
+    return jnp.asarray(np.asarray(x, dtype=np.float64))
+
+
 class ModelError(ValueError):
     """A model file or preset that cannot be turned into a physical model."""
 
@@ -204,11 +211,11 @@ def build_model(spec: dict, source: str = "model") -> Model:
                                                               rho, gravity)
     arm, tau_q = _build_arm(spec.get("arm", {}), source)
     n = arm.mass.shape[0]
-    actuators = Actuators(tau_max=jnp.asarray(np.concatenate([tau_v, tau_q])),
-                          allocation=jnp.asarray(allocation), f_min=jnp.asarray(f_min),
-                          f_max=jnp.asarray(f_max))
-    return Model(vehicle=vehicle, arm=arm, actuators=actuators, rho=jnp.asarray(rho),
-                 gravity=jnp.asarray(gravity), coulomb_width=jnp.asarray(coulomb_width),
+    actuators = Actuators(tau_max=_leaf(np.concatenate([tau_v, tau_q])),
+                          allocation=_leaf(allocation), f_min=_leaf(f_min),
+                          f_max=_leaf(f_max))
+    return Model(vehicle=vehicle, arm=arm, actuators=actuators, rho=_leaf(rho),
+                 gravity=_leaf(gravity), coulomb_width=_leaf(coulomb_width),
                  name=name, n_joints=n, wet=True, joint_axes_z=True)
 
 
@@ -268,10 +275,10 @@ def _build_vehicle(t: _Table, rho, gravity):
         f_max = th.array("f_max", [(m_thr,)])
         if np.any(f_min >= f_max):
             raise ModelError(f"{th.where}: f_min must be < f_max for every thruster")
-    vehicle = Vehicle(mass=jnp.asarray(mass), com=jnp.asarray(com), inertia=jnp.asarray(I_c),
-                      added_mass=jnp.asarray(M_A), damping_linear=jnp.asarray(D_L),
-                      damping_quadratic=jnp.asarray(D_Q), weight=jnp.asarray(weight),
-                      volume=jnp.asarray(volume), cob=jnp.asarray(cob))
+    vehicle = Vehicle(mass=_leaf(mass), com=_leaf(com), inertia=_leaf(I_c),
+                      added_mass=_leaf(M_A), damping_linear=_leaf(D_L),
+                      damping_quadratic=_leaf(D_Q), weight=_leaf(weight),
+                      volume=_leaf(volume), cob=_leaf(cob))
     return vehicle, tau_v, allocation, f_min, f_max
 
 
@@ -356,8 +363,8 @@ def _build_arm(arm_spec, source):
               "inertia": (0, 3, 3), "volume": (0,), "cob": (0, 3), "added_mass": (0, 6, 6),
               "drag_linear": (0, 3), "drag_quadratic": (0, 3), "drag_quadratic_norm": (0,),
               "drag_point": (0, 3), "friction_viscous": (0,), "friction_coulomb": (0,)}
-    leaves = {k: jnp.asarray(np.array(v, dtype=float) if n else np.zeros(shapes[k])) for k, v in rows.items()}
-    arm = Arm(**leaves, tool_R=jnp.asarray(tool_R), tool_p=jnp.asarray(tool_p))
+    leaves = {k: _leaf(np.array(v, dtype=float) if n else np.zeros(shapes[k])) for k, v in rows.items()}
+    arm = Arm(**leaves, tool_R=_leaf(tool_R), tool_p=_leaf(tool_p))
     return arm, np.array(tau_q, dtype=float)
 
 

@@ -1,0 +1,232 @@
+"""Closed-loop missions: a `lax.scan` over control periods with running metrics in the carry.
+
+    J, carry, traj = simulate(model, controller, gains, nominal, scn, dist, record=True)
+
+One control period at t_k = k dt (the state x_k is the one at t_k):
+
+    ref_k   = scenarios.reference(scn, t_k, q0)         (a planner, if given, may rewrite it)
+    meas_k  = Measurement(measure(x_k) [+ noise], τ_applied,k−1)
+    τ_cmd   = controller.step(gains, c_k, nominal, meas_k, ref_k, dt)
+    τ_k     = saturate(model, τ_cmd)                    (saturate_smooth when smooth=True)
+    x_k+1   = integrators.step(model, x_k, τ_k, dt, current(t_k))    (current held over dt)
+    acc     = metrics_update(acc, e(x_k, ref_k), τ_k[:6])            (J_8 uses the APPLIED τ_v)
+
+e is the vehicle pose error (kind "vehicle") or [tip position error; vehicle attitude
+error] (kind "tip", tip from `kinematics.end_effector_pose`). The Gauss–Markov current
+state lives in the carry; dist.key splits into a measurement and a current stream, and
+step k uses `fold_in(stream, k + 1)` resp. `fold_in(stream, k)` (measurement 0 is the
+controller's initial one), so a run is a pure function of its key and a longer horizon
+extends, not reshuffles, the noise sequence.
+
+Divergence: when the new state is non-finite or any |p|, |ν|, |q|, |q̇| exceeds `bound`,
+or τ_cmd / the controller state is non-finite, the carry's `diverged` flag latches and
+from then on the plant and controller states, τ and the metrics are frozen (jnp.where),
+so every output stays finite; `t_diverged` is the time of that step (the horizon if
+never). Frozen metrics UNDER-state the cost of a diverged run: check the flag.
+
+Everything is pure with no jit inside; gains, model, scenario and disturbance are
+arguments (traced), only `steps`, `method`, `substeps`, `record`, `smooth` shape the
+compiled program.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from . import kinematics, scenarios
+from . import spatial as sp
+from .actuators import saturate, saturate_smooth
+from .controllers.base import Controller, Measurement
+from .integrators import DEFAULT_METHOD, DEFAULT_SUBSTEPS, step as plant_step
+from .metrics import DELTA, WIDTH_MAX, metrics_final, metrics_init, metrics_update, pose_error
+from .types import Model, State, _pytree, cast
+
+DIVERGE_BOUND = 1e3     # |p| [m], |ν| [m/s, rad/s], |q|, |q̇| beyond this count as divergence
+SAT_WIDTH = 0.05        # smooth-saturation corner width, relative to the limit
+
+
+class Planner(NamedTuple):
+    """Optional reference layer (e.g. inverse kinematics for S3), an (init, step) pair:
+
+        pstate = init(params, model, meas, ref, tip_ref)
+        ref, pstate = step(params, pstate, model, meas, ref, tip_ref, dt)
+
+    `ref` is the scenario's Reference at t, `tip_ref` a scenarios.TipReference (None for
+    kind "vehicle"); the returned Reference goes to the controller and the metrics."""
+    init: Callable[..., Any]
+    step: Callable[..., Any]
+
+
+@_pytree
+class Carry:
+    """Scan carry. state: plant state at t; ctrl, plan: controller / planner states;
+    tau: τ applied over the last period (6 + n,); acc: metric accumulator (9,);
+    gm: Gauss–Markov current (3,); t: time (); diverged: latched flag; t_diverged ()."""
+    state: State
+    ctrl: Any
+    plan: Any
+    tau: jax.Array
+    acc: jax.Array
+    gm: jax.Array
+    t: jax.Array
+    diverged: jax.Array
+    t_diverged: jax.Array
+
+
+@_pytree
+class Trajectory:
+    """Recorded run, time-major (T, ...), sampled at t_k before each step: t; state p, quat,
+    euler (zyx), nu, q, qd; reference ref_p, ref_quat, ref_euler, ref_nu, ref_q; tip_p (end-effector
+    position; the vehicle origin without an arm); e_pose (6,) the error the metrics used;
+    current (3,) inertial current velocity; tau_cmd, tau_applied (6 + n,); ctrl the
+    controller state after its step (leaves as the controller defines them); diverged.
+    Values are as computed at t_k (tau_cmd unfrozen: a non-finite controller output shows)."""
+    t: jax.Array
+    p: jax.Array
+    quat: jax.Array
+    euler: jax.Array
+    nu: jax.Array
+    q: jax.Array
+    qd: jax.Array
+    ref_p: jax.Array
+    ref_quat: jax.Array
+    ref_euler: jax.Array
+    ref_nu: jax.Array
+    ref_q: jax.Array
+    tip_p: jax.Array
+    e_pose: jax.Array
+    current: jax.Array
+    tau_cmd: jax.Array
+    tau_applied: jax.Array
+    ctrl: Any
+    diverged: jax.Array
+
+
+def _batch_ndim(state):
+    return state.nu.ndim - 1
+
+
+def _reduce_ok(leaf_ok, nb):
+    return jnp.all(leaf_ok, axis=tuple(range(max(leaf_ok.ndim - nb, 0))))
+
+
+def _tree_finite(tree, nb):
+    ok = jnp.asarray(True)
+    for x in jax.tree_util.tree_leaves(tree):
+        if jnp.issubdtype(jnp.result_type(x), jnp.inexact):
+            ok = ok & _reduce_ok(jnp.isfinite(x), nb)
+    return ok
+
+
+def _state_ok(x: State, bound, nb):
+    ok = _reduce_ok(jnp.isfinite(x.quat), nb)
+    for a in (x.p, x.nu, x.q, x.qd):
+        ok = ok & _reduce_ok(jnp.abs(a) <= bound, nb)      # False for NaN and inf too
+    return ok
+
+
+def _keep(flag, old, new):
+    """old where flag else new, leafwise (flag (*b) broadcasts against trailing axes)."""
+    return jax.tree_util.tree_map(lambda a, b: jnp.where(flag, a, b), old, new)
+
+
+def _error(model, scn, x, ref, tip_ref):
+    if scn.kind == "tip":
+        _, p_tip = kinematics.end_effector_pose(model, x)
+        return pose_error(tip_ref.p, ref.quat, p_tip, x.quat)
+    return pose_error(ref.p, ref.quat, x.p, x.quat)
+
+
+def simulate(model: Model, controller: Controller, gains, nominal, scn: scenarios.Scenario,
+             dist: scenarios.Disturbance | None = None, *, steps: int | None = None,
+             method: str = DEFAULT_METHOD, substeps: int = DEFAULT_SUBSTEPS, record: bool = False,
+             smooth: bool = False, q0=None, state0: State | None = None, sat_width=SAT_WIDTH,
+             delta=DELTA, width_max=WIDTH_MAX, bound=DIVERGE_BOUND, planner: Planner | None = None,
+             planner_params=None, checkpoint: bool = False):
+    """Run `steps` (default scn.steps) control periods of the closed loop.
+
+    q0 (n,): centre of the joint references and the initial joint angles before scn.dq0
+    (default zeros; e.g. `io.q0_of(spec)` for a preset's nominal pose). state0 replaces
+    the scenario's initial state. smooth=True uses saturate_smooth(sat_width) and the
+    smooth metrics (delta, width_max). checkpoint=True wraps the step in jax.checkpoint
+    (reverse-mode memory). Returns (J (8,), final Carry, Trajectory or None).
+    """
+    dtype = jnp.result_type(model.vehicle.mass)
+    scn = cast(scn, dtype)
+    dist = None if dist is None else cast(dist, dtype)
+    steps = scn.steps if steps is None else int(steps)
+    dt = jnp.asarray(scn.dt, dtype)
+    q0 = jnp.zeros(model.n_joints, dtype) if q0 is None else jnp.asarray(q0, dtype)
+    x0 = scenarios.initial_state(scn, q0, dist) if state0 is None else cast(state0, dtype)
+    nb = _batch_ndim(x0)
+    tip = scn.kind == "tip"
+    p_tip0 = kinematics.end_effector_pose(model, x0)[1] if tip else None
+
+    def refs(t):
+        ref = scenarios.reference(scn, t, q0)
+        return ref, (scenarios.tip_reference(scn, t, p_tip0) if tip else None)
+
+    if dist is not None:
+        key_meas, key_gm = jax.random.split(dist.key)
+
+    def measured(x, k):
+        if dist is None:
+            return x
+        return scenarios.measure(x, dist, jax.random.fold_in(key_meas, k))
+
+    nv = model.nv
+    tau0 = jnp.zeros((nv,) + x0.nu.shape[1:], dtype)
+    t0 = jnp.zeros((), dtype)
+    ref0, tip0 = refs(t0)
+    meas0 = Measurement(state=measured(x0, 0), tau_applied=tau0)
+    plan0 = None if planner is None else planner.init(planner_params, model, meas0, ref0, tip0)
+    if planner is not None:
+        ref0, _ = planner.step(planner_params, plan0, model, meas0, ref0, tip0, dt)
+    ctrl0 = controller.init(gains, nominal, meas0, ref0)
+    gm0 = jnp.zeros(3, dtype) if dist is None else dist.gm_x0
+    false = jnp.zeros(x0.nu.shape[1:], bool)
+    carry0 = Carry(state=x0, ctrl=ctrl0, plan=plan0, tau=tau0, acc=metrics_init(like=x0.p), gm=gm0,
+                   t=t0, diverged=false, t_diverged=jnp.full(false.shape, steps * scn.dt, dtype))
+
+    def body(c: Carry, xs):
+        k, t = xs
+        x = c.state
+        ref, tip_ref = refs(t)
+        meas = Measurement(state=measured(x, k + 1), tau_applied=c.tau)
+        plan = c.plan
+        if planner is not None:
+            ref, plan = planner.step(planner_params, c.plan, model, meas, ref, tip_ref, dt)
+        tau_cmd, ctrl = controller.step(gains, c.ctrl, nominal, meas, ref, dt)
+        tau = saturate_smooth(model, tau_cmd, sat_width) if smooth else saturate(model, tau_cmd)
+        cur = scenarios.current(scn, t, dist, c.gm if dist is not None else None)
+        x_new = plant_step(model, x, tau, dt, cur, method, substeps)
+        gm = c.gm
+        if dist is not None:
+            gm = scenarios.gm_step(dist, c.gm, jax.random.fold_in(key_gm, k), dt)
+        e = _error(model, scn, x, ref, tip_ref)
+        acc = metrics_update(c.acc, e, None, tau[:6], dt, smooth=smooth, delta=delta, width_max=width_max)
+        tau_bad = ~_tree_finite(tau_cmd, nb)
+        bad = tau_bad | ~_state_ok(x_new, bound, nb) | ~_tree_finite((ctrl, plan), nb)
+        div = c.diverged | bad
+        new = Carry(state=_keep(div, x, x_new), ctrl=_keep(div, c.ctrl, ctrl), plan=_keep(div, c.plan, plan),
+                    tau=_keep(div, c.tau, tau), acc=_keep(c.diverged | tau_bad, c.acc, acc),
+                    gm=_keep(div, c.gm, gm), t=t + dt, diverged=div,
+                    t_diverged=jnp.where(bad & ~c.diverged, t, c.t_diverged))
+        out = None
+        if record:
+            R_E_p = kinematics.end_effector_pose(model, x)[1]
+            out = Trajectory(t=t, p=x.p, quat=x.quat, euler=sp.quat_to_euler(x.quat), nu=x.nu, q=x.q,
+                             qd=x.qd, ref_p=ref.p, ref_quat=ref.quat, ref_euler=sp.quat_to_euler(ref.quat),
+                             ref_nu=ref.nu,
+                             ref_q=ref.q, tip_p=R_E_p, e_pose=e, current=cur.velocity, tau_cmd=tau_cmd,
+                             tau_applied=tau, ctrl=ctrl, diverged=div)
+        return new, out
+
+    if checkpoint:
+        body = jax.checkpoint(body)
+    xs = (jnp.arange(steps, dtype=jnp.int32), jnp.arange(steps, dtype=dtype) * dt)
+    final, traj = jax.lax.scan(body, carry0, xs)
+    return metrics_final(final.acc, smooth=smooth, width_max=width_max), final, traj
