@@ -1,17 +1,18 @@
 """Inverse kinematics for end-effector tasks (paper Fig. 2, scenario S3): a planner that turns
 a tip reference into vehicle and joint references.
 
-A kinematic reference configuration x_r = (p_r, quat_r, q_r) is integrated with the
-whole-body velocity of a weighted, damped pseudo-inverse of two stacked tasks,
+A kinematic reference configuration x_r = (p_r, quat_r, q_r) is integrated with a
+whole-body velocity ζ_r built by task priority:
 
-    tip position   J_tip ζ = ṗ_d + K_tip (p_d − p_tip(x_r))          (3 rows, inertial)
-    attitude hold  [0 I 0] ζ = K_att e_o(quat_r, quat_d)               (3 rows, body)
+    1. attitude hold (strict):  ω_r = K_att e_o(quat_r, quat_d)  (body; zero when level)
+    2. tip position:  J_tip ζ = ṗ_d + K_tip (p_d − p_tip(x_r)), solved for the vehicle's
+       linear and the joint velocities by a weighted damped pseudo-inverse
+           ζ = W⁻¹ Jᵀ (J W⁻¹ Jᵀ + λ² I)⁻¹ (ẋ_tip − J_tip,ω ω_r)
+    3. joint centering in the null space of 2:  + (I − J⁺J) [0; K_null (q_nom − q_r)]
 
-    ζ_r = W⁻¹ Jᵀ (J W⁻¹ Jᵀ + λ² I)⁻¹ ẋ  +  (I − J⁺J) ζ_null,   ζ_null = [0; K_null (q_nom − q_r)]
-
-with W = diag(w_lin I3, w_ang I3, w_q I_n) the cost of moving each coordinate (a heavy
-vehicle is costlier to move than the arm) and J_tip = I_R_n [I, −S(tool_p)] J_n from
-the body Jacobian of the last link. The reference sent to the controllers is x_r with
+with W⁻¹ = diag(I3 / w_lin, 0, I_n / w_q) (the angular columns are taken by task 1;
+w_lin > w_q makes the heavy vehicle costlier to move than the arm) and
+J_tip = I_R_n [I, −S(tool_p)] J_n from the body Jacobian of the last link. The reference sent to the controllers is x_r with
 ν_r = ζ_r[:6], q̇_r = ζ_r[6:]; ν̇_r and q̈_r are backward differences over dt
 (documented choice: ζ_r has no closed form). The planner follows the `rollout.Planner`
 interface: init(params, model, meas, ref, tip_ref), step(params, pstate, model, meas,
@@ -32,13 +33,12 @@ from .types import State, _pytree
 
 @_pytree
 class IKParams:
-    """K_tip (3,) [1/s], K_att (3,) [1/s], damping λ [-], weights w_lin, w_ang, w_q (scalars),
+    """K_tip (3,) [1/s], K_att (3,) [1/s], damping λ [-], weights w_lin, w_q (scalars),
     K_null [1/s] and q_nominal (n,) [rad] of the null-space joint-centering task."""
     K_tip: jax.Array
     K_att: jax.Array
     damping: jax.Array
     w_lin: jax.Array
-    w_ang: jax.Array
     w_q: jax.Array
     K_null: jax.Array
     q_nominal: jax.Array
@@ -48,7 +48,7 @@ class IKParams:
         dtype = dtype or jnp.asarray(q_nominal).dtype
         f = lambda x: jnp.asarray(x, dtype)
         return IKParams(K_tip=f([2.0, 2.0, 2.0]), K_att=f([2.0, 2.0, 2.0]), damping=f(0.05),
-                        w_lin=f(4.0), w_ang=f(4.0), w_q=f(1.0), K_null=f(0.2), q_nominal=f(q_nominal))
+                        w_lin=f(4.0), w_q=f(1.0), K_null=f(0.2), q_nominal=f(q_nominal))
 
 
 @_pytree
@@ -87,22 +87,16 @@ def _attitude_error(quat, quat_d):
 
 
 def _zeta_ref(params: IKParams, model, xs: IKState, ref: Reference, tip_ref):
-    n = model.n_joints
     x = State(p=xs.p, quat=xs.quat, nu=jnp.zeros_like(xs.zeta[:6]), q=xs.q, qd=jnp.zeros_like(xs.q))
-    p_tip, J_tip = _tip_jacobian(model, x)
-    ones = jnp.ones_like(xs.zeta[0])
-    zeros3 = jnp.zeros((3, 3) + ones.shape, ones.dtype)
-    eye3 = sp.eye_like(xs.p, 3)
-    J_att = jnp.concatenate([zeros3, eye3, jnp.zeros((3, n) + ones.shape, ones.dtype)], axis=1)
-    J = jnp.concatenate([J_tip, J_att])                                  # (6, nv)
-    xdot = jnp.concatenate([tip_ref.p_dot + params.K_tip * (tip_ref.p - p_tip),
-                            params.K_att * _attitude_error(xs.quat, ref.quat)])
-    W_inv = jnp.concatenate([jnp.ones_like(xs.zeta[:3]) / params.w_lin, jnp.ones_like(xs.zeta[3:6]) / params.w_ang,
+    p_tip, J = _tip_jacobian(model, x)                                    # (3,), (3, nv)
+    omega = params.K_att * _attitude_error(xs.quat, ref.quat)            # task 1 (strict)
+    xdot = tip_ref.p_dot + params.K_tip * (tip_ref.p - p_tip) - sp.matvec(J[:, 3:6], omega)
+    W_inv = jnp.concatenate([jnp.ones_like(xs.zeta[:3]) / params.w_lin, jnp.zeros_like(xs.zeta[3:6]),
                              jnp.ones_like(xs.zeta[6:]) / params.w_q])
-    zeta = _weighted_dls(J, W_inv, xdot, params.damping)
+    zeta = _weighted_dls(J, W_inv, xdot, params.damping)                 # task 2
     z_null = jnp.concatenate([jnp.zeros_like(xs.zeta[:6]), params.K_null * (params.q_nominal - xs.q)])
-    zeta = zeta + z_null - _weighted_dls(J, W_inv, sp.matvec(J, z_null), params.damping)
-    return zeta
+    zeta = zeta + z_null - _weighted_dls(J, W_inv, sp.matvec(J, z_null), params.damping)   # task 3
+    return jnp.concatenate([zeta[:3], omega, zeta[6:]])
 
 
 def make():
