@@ -8,8 +8,12 @@
 * Vehicle quadratic damping and the whole-body dissipation are dissipative.
 * M ζ̇ + h = τ for the ABA forward dynamics, with a current.
 * A body drifting with the water feels no drag.
+* Forward kinematics (link poses, COMs/COBs, end effector) against a NumPy chain.
 
-Random states are evaluated in the trailing-batch layout (one compiled call per check).
+Property checks run eagerly on a small trailing batch of random states: every primitive
+then works on (B,)-shaped arrays and its kernel is cached across calls and presets, which
+on CPU is much cheaper than compiling each whole function per preset. Only the 20 s
+rollouts are compiled (one program for every dt and model variant).
 """
 
 from __future__ import annotations
@@ -28,13 +32,13 @@ from uvms_jax import energy, integrators, kinematics
 # Algebraic identities evaluated in float64: round-off of O(10^2..10^3) flops on values
 # spanning ~5 decades (vehicle 5e4 kg m^2 vs. link 1e-1) stays far below this.
 REL_IDENTITY = 1e-10
-# Energy increments allowed per step in damped free motion, relative to the energy scale
-# (initial kinetic energy): RK4's own per-step energy error at dt = 0.01, measured in the
-# conservative run as < 3e-11 (and at points where dissipation vanishes the true decrease
-# is ~0, so only this noise can show up).
-ENERGY_STEP_NOISE = 1e-9
-# Conservative run, 20 s: max |E - E0| / T0 measured 2.6e-8 (dt 0.01) and 1.6e-9 (dt 0.005).
-ENERGY_DRIFT = {0.01: 2e-7, 0.005: 2e-8}
+# Energy increase allowed per step, relative to the initial kinetic energy T0: RK4's own
+# per-step energy error at dt = 0.01, measured in the conservative run (where T grows to
+# 5 T0) as 1.8e-9 T0. In the damped run dissipation removes >= 6e-4 T0 per step, so only
+# this noise could ever show up as an increase.
+ENERGY_STEP_NOISE = 1e-8
+# Conservative run, 20 s: max |E - E0| / T0 measured 2.3e-8 (dt 0.01) and 1.5e-9 (dt 0.005).
+ENERGY_DRIFT = {0.01: 1e-7, 0.005: 1e-8}
 
 B = 5                      # random states per check
 CHUNK = 250                # steps per compiled rollout call (dt is traced: one compile for all)
@@ -50,12 +54,7 @@ def _loads(name):
 
 PRESETS = [p for p in U.PRESETS if _loads(p)]
 
-_M = jax.jit(U.mass_matrix)
-_h = jax.jit(U.bias_forces)
-_fd = jax.jit(U.forward_dynamics)
 _rollout = jax.jit(integrators.rollout, static_argnames=("steps", "method", "substeps", "record"))
-_T = jax.jit(energy.kinetic_energy)
-_V = jax.jit(energy.potential_energy)
 
 
 # --- helpers -------------------------------------------------------------------------
@@ -112,7 +111,7 @@ def model(request):
 def test_mass_matrix_spd(model):
     rng = np.random.default_rng(0)
     s = random_states(rng, model.n_joints)
-    M = np.asarray(_M(U.broadcast_model(model, 1), s))
+    M = np.asarray(U.mass_matrix(U.broadcast_model(model, 1), s))
     for j in range(B):
         Mj = M[..., j]
         assert rel_err(Mj, Mj.T) < 1e-14
@@ -129,7 +128,6 @@ def _mdot(model, s):
     return jax.jvp(M_of_q, (s.q,), (s.qd,))[1]
 
 
-_mdot_j = jax.jit(_mdot)
 
 
 def test_skew_symmetry_scalar(model):
@@ -137,8 +135,8 @@ def test_skew_symmetry_scalar(model):
     rng = np.random.default_rng(1)
     s = random_states(rng, model.n_joints)
     mb = U.broadcast_model(conservative(model, gravity=False), 1)
-    c = np.asarray(_h(mb, s, still()))
-    Md = np.asarray(_mdot_j(mb, s))
+    c = np.asarray(U.bias_forces(mb, s, still()))
+    Md = np.asarray(_mdot(mb, s))
     z = np.asarray(s.zeta)
     for j in range(B):
         lhs = z[:, j] @ c[:, j]
@@ -165,20 +163,43 @@ def _np_kirchhoff_C(I6, v):
     return np.block([[Z, -_np_skew(a[:3])], [-_np_skew(a[:3]), -_np_skew(a[3:])]])
 
 
-def _jac_and_rate(model, s):
-    """Body Jacobians J_i(q) and J̇_i = dJ_i/dq · q̇ of every body."""
-    def J_of_q(q):
-        return kinematics.link_jacobians(model, dataclasses.replace(s, q=q))
-    return jax.jvp(J_of_q, (s.q,), (s.qd,))
+def _np_rodrigues(a, q):
+    S = _np_skew(a)
+    return np.eye(3) + np.sin(q) * S + (1.0 - np.cos(q)) * S @ S
 
 
-_jac_and_rate_j = jax.jit(_jac_and_rate)
+def _np_jacobians(model, q, qd):
+    """Independent NumPy body Jacobians J_i (6, 6+n) and their rates J̇_i = dJ_i/dt:
+
+        J_0 = [I 0],  J_i = X_i J_{i-1} + S_i e_{6+i}ᵀ,  J̇_i = −(S_i q̇_i)× X_i J_{i-1} + X_i J̇_{i-1},
+
+    X_i = [[Rᵀ, −Rᵀ S(p)], [0, Rᵀ]] (parent -> child motion), R = joint_R Rot(axis, q_i)."""
+    arm, n = model.arm, model.n_joints
+    nv = 6 + n
+    J = np.zeros((6, nv))
+    J[:, :6] = np.eye(6)
+    Jd = np.zeros((6, nv))
+    Js, Jds = [J], [Jd]
+    for k in range(n):
+        a = np.asarray(arm.axis[k])
+        R = np.asarray(arm.joint_R[k]) @ _np_rodrigues(a, q[k])
+        p = np.asarray(arm.joint_p[k])
+        X = np.block([[R.T, -R.T @ _np_skew(p)], [np.zeros((3, 3)), R.T]])
+        w = a * qd[k]
+        crm = np.block([[_np_skew(w), np.zeros((3, 3))], [np.zeros((3, 3)), _np_skew(w)]])
+        Jd = -crm @ X @ J + X @ Jd
+        J = X @ J
+        J[3:, 6 + k] += a
+        Js.append(J)
+        Jds.append(Jd)
+    return Js, Jds
 
 
 def test_skew_symmetry_matrix(model):
     """Full C(ζ) = Σ_i J_iᵀ (I_i J̇_i + C_i(v_i) J_i), C_i Fossen's skew Kirchhoff matrix of body i
-    (I_i = rigid body + added mass). Checks: Σ J_iᵀ I_i J_i = M (CRBA), C ζ = c(ζ) (RNEA) and
-    Ṁ − 2C skew-symmetric as a matrix."""
+    (I_i = rigid body + added mass), J_i from an independent NumPy recursion. Checks:
+    kinematics.link_jacobians = J_i, Σ J_iᵀ I_i J_i = M (CRBA), C ζ = c(ζ) (RNEA) and
+    Ṁ − 2C skew-symmetric as a matrix (Ṁ from the jvp of the package's mass_matrix)."""
     rng = np.random.default_rng(2)
     n = model.n_joints
     mc = conservative(model, gravity=False)
@@ -187,17 +208,18 @@ def test_skew_symmetry_matrix(model):
               + np.asarray(veh.added_mass)]
     I_list += [_np_spatial_inertia(float(arm.mass[i]), np.asarray(arm.com[i]), np.asarray(arm.inertia[i]))
                + np.asarray(arm.added_mass[i]) for i in range(n)]
-    s_all = random_states(rng, n, batch=3)
+    s_all = random_states(rng, n)
     mb = U.broadcast_model(mc, 1)
-    M_all = np.asarray(_M(mb, s_all))
-    Md_all = np.asarray(_mdot_j(mb, s_all))
-    c_all = np.asarray(_h(mb, s_all, still(3)))
-    for j in range(3):
+    M_all = np.asarray(U.mass_matrix(mb, s_all))
+    Md_all = np.asarray(_mdot(mb, s_all))
+    c_all = np.asarray(U.bias_forces(mb, s_all, still()))
+    J_pkg = [np.asarray(x) for x in kinematics.link_jacobians(mb, s_all)]
+    for j in range(B):
         s = column(s_all, j)
-        s = jax.tree_util.tree_map(jnp.asarray, s)
-        J, Jd = _jac_and_rate_j(mc, s)
-        J, Jd = [np.asarray(x) for x in J], [np.asarray(x) for x in Jd]
+        J, Jd = _np_jacobians(mc, s.q, s.qd)
         z = np.asarray(s.zeta)
+        for Ji, Jp in zip(J, J_pkg):
+            assert rel_err(Jp[..., j], Ji, scale=1.0) < REL_IDENTITY
         M_sum = sum(Ji.T @ Ii @ Ji for Ji, Ii in zip(J, I_list))
         C = sum(Ji.T @ (Ii @ Jdi + _np_kirchhoff_C(Ii, Ji @ z) @ Ji) for Ji, Jdi, Ii in zip(J, Jd, I_list))
         M, Md, c = M_all[..., j], Md_all[..., j], c_all[:, j]
@@ -207,6 +229,37 @@ def test_skew_symmetry_matrix(model):
         resid = rel_err(N + N.T, 0.0 * N, scale=np.max(np.abs(Md)) + 2 * np.max(np.abs(C)))
         print(f"skew residual (matrix) state {j}: {resid:.2e}")
         assert resid < REL_IDENTITY
+
+
+def test_forward_kinematics_numpy(model):
+    """link_poses, COM/COB positions and the end-effector pose against a NumPy chain
+    I_T_i = I_T_{i-1} (joint_R, joint_p) Rot(axis, q_i), I_T_E = I_T_n (tool_R, tool_p)."""
+    rng = np.random.default_rng(9)
+    s_all = random_states(rng, model.n_joints)
+    mb = U.broadcast_model(model, 1)
+    R_pkg, p_pkg = kinematics.link_poses(mb, s_all)
+    coms, cobs = kinematics.coms_world(mb, s_all), kinematics.cobs_world(mb, s_all)
+    R_E, p_E = kinematics.end_effector_pose(mb, s_all)
+    arm = model.arm
+    for j in range(B):
+        s = column(s_all, j)
+        R = np.asarray(U.spatial.quat_to_rot(jnp.asarray(s.quat)))
+        p = np.asarray(s.p)
+        chain = [(R, p)]
+        for k in range(model.n_joints):
+            p = p + R @ np.asarray(arm.joint_p[k])
+            R = R @ np.asarray(arm.joint_R[k]) @ _np_rodrigues(np.asarray(arm.axis[k]), s.q[k])
+            chain.append((R, p))
+        for i, (Ri, pi) in enumerate(chain):
+            assert np.max(np.abs(np.asarray(R_pkg[i])[..., j] - Ri)) < REL_IDENTITY
+            assert np.max(np.abs(np.asarray(p_pkg[i])[..., j] - pi)) < REL_IDENTITY * (1 + np.max(np.abs(pi)))
+            com = np.asarray(model.vehicle.com if i == 0 else arm.com[i - 1])
+            cob = np.asarray(model.vehicle.cob if i == 0 else arm.cob[i - 1])
+            np.testing.assert_allclose(np.asarray(coms[i])[..., j], pi + Ri @ com, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(np.asarray(cobs[i])[..., j], pi + Ri @ cob, rtol=0, atol=1e-12)
+        if model.n_joints:
+            np.testing.assert_allclose(np.asarray(R_E)[..., j], R @ np.asarray(arm.tool_R), rtol=0, atol=1e-12)
+            np.testing.assert_allclose(np.asarray(p_E)[..., j], p + R @ np.asarray(arm.tool_p), rtol=0, atol=1e-12)
 
 
 # --- energy ------------------------------------------------------------------------------
@@ -229,7 +282,7 @@ def energy_history(model, state, dt, duration):
         trajs.append(tr)
     traj = jax.tree_util.tree_map(lambda *a: jnp.moveaxis(jnp.concatenate(a), 0, -1), *trajs)
     mb = U.broadcast_model(model, 1)
-    return np.asarray(_T(mb, traj)), np.asarray(_V(mb, traj)), traj
+    return np.asarray(energy.kinetic_energy(mb, traj)), np.asarray(energy.potential_energy(mb, traj)), traj
 
 
 @pytest.fixture(scope="module")
@@ -249,24 +302,29 @@ def test_energy_nonincreasing_with_damping(default_model):
     assert E[-1] < E[0] - 0.5 * T[0]          # and it really dissipates
 
 
-@pytest.mark.parametrize("dt", [0.01, 0.005])
-def test_energy_conserved_without_dissipation(default_model, dt):
+def test_energy_conserved_without_dissipation(default_model):
+    """No damping, drag or friction: E = T + V is conserved to RK4 accuracy; the drift falls
+    with dt^4. The arm is heavier than the water it displaces, so the system sinks and V
+    turns into T (T grows five-fold) while E stays put."""
     model = conservative(default_model)
     s0 = _initial_state(model.n_joints)
-    T, V, traj = energy_history(model, s0, dt, 20.0)
-    E = T + V
-    drift = np.max(np.abs(E - E[0])) / T[0]
-    step = np.max(np.abs(np.diff(E))) / T[0]
-    print(f"conservative, RK4 dt={dt}: max |E - E0| / T0 = {drift:.2e}, max per-step {step:.2e}, "
-          f"T: {T[0]:.1f} -> {T[-1]:.1f} J, V: {V[0]:.1f} -> {V[-1]:.1f} J, "
-          f"z: {float(traj.p[2, 0]):.3f} -> {float(traj.p[2, -1]):.3f} m")
-    assert drift < ENERGY_DRIFT[dt]
-    assert step < ENERGY_STEP_NOISE
-    # the arm is heavier than the water it displaces: the system sinks (z grows in NED)
-    net_weight = float(model.vehicle.weight + jnp.sum(model.arm.mass) * model.gravity
-                       - model.rho * model.gravity * (model.vehicle.volume + jnp.sum(model.arm.volume)))
-    if net_weight > 0:
-        assert float(traj.p[2, -1]) > float(traj.p[2, 0])
+    drifts = {}
+    for dt in (0.01, 0.005):
+        T, V, traj = energy_history(model, s0, dt, 20.0)
+        E = T + V
+        drifts[dt] = np.max(np.abs(E - E[0])) / T[0]
+        step = np.max(np.abs(np.diff(E))) / T[0]
+        print(f"conservative, RK4 dt={dt}: max |E - E0| / T0 = {drifts[dt]:.2e}, max per-step {step:.2e}, "
+              f"T: {T[0]:.1f} -> {T[-1]:.1f} J, V: {V[0]:.1f} -> {V[-1]:.1f} J, "
+              f"z: {float(traj.p[2, 0]):.3f} -> {float(traj.p[2, -1]):.3f} m")
+        assert drifts[dt] < ENERGY_DRIFT[dt]
+        assert step < ENERGY_STEP_NOISE
+        net_weight = float(model.vehicle.weight + jnp.sum(model.arm.mass) * model.gravity
+                           - model.rho * model.gravity * (model.vehicle.volume + jnp.sum(model.arm.volume)))
+        if net_weight > 0:                      # sinks: z grows in NED, V falls, T grows
+            assert float(traj.p[2, -1]) > float(traj.p[2, 0]) and V[-1] < V[0] and T[-1] > T[0]
+    # fourth order: halving dt divides the drift by ~16
+    assert drifts[0.01] / drifts[0.005] > 8.0
 
 
 def test_potential_energy_matches_restoring_wrench(default_model):
@@ -312,8 +370,8 @@ def test_whole_body_dissipation(model):
     only remove power (still water)."""
     rng = np.random.default_rng(5)
     s = random_states(rng, model.n_joints)
-    h = np.asarray(_h(U.broadcast_model(model, 1), s, still()))
-    hc = np.asarray(_h(U.broadcast_model(conservative(model), 1), s, still()))
+    h = np.asarray(U.bias_forces(U.broadcast_model(model, 1), s, still()))
+    hc = np.asarray(U.bias_forces(U.broadcast_model(conservative(model), 1), s, still()))
     z = np.asarray(s.zeta)
     P = np.sum(z * (h - hc), axis=0)
     assert np.all(P > 0), P
@@ -333,9 +391,9 @@ def test_forward_dynamics_inverts_mass_matrix(model):
     mb = U.broadcast_model(model, 1)
     tau = jnp.asarray(rng.normal(size=(model.nv, B)) * 200.0)
     for cur in (random_current(rng), still()):
-        zd = np.asarray(_fd(mb, s, tau, cur))
-        M = np.asarray(_M(mb, s))
-        h = np.asarray(_h(mb, s, cur))
+        zd = np.asarray(U.forward_dynamics(mb, s, tau, cur))
+        M = np.asarray(U.mass_matrix(mb, s))
+        h = np.asarray(U.bias_forces(mb, s, cur))
         lhs = np.einsum("ijb,jb->ib", M, zd) + h
         scale = np.max(np.abs(np.einsum("ijb,jb->ib", np.abs(M), np.abs(zd)))) + np.max(np.abs(h))
         assert rel_err(lhs, np.asarray(tau), scale=scale) < REL_IDENTITY
@@ -357,9 +415,9 @@ def test_moving_with_the_current_feels_no_drag(model):
     rest = dataclasses.replace(moving, nu=jnp.zeros_like(moving.nu))
     cur = U.Current(velocity=jnp.asarray(vc), acceleration=jnp.zeros((3, B)))
     mb = U.broadcast_model(model, 1)
-    h_moving = np.asarray(_h(mb, moving, cur))
-    h_rest = np.asarray(_h(mb, rest, still()))
+    h_moving = np.asarray(U.bias_forces(mb, moving, cur))
+    h_rest = np.asarray(U.bias_forces(mb, rest, still()))
     assert rel_err(h_moving, h_rest) < REL_IDENTITY
     # not vacuous: the same motion in still water is damped
-    h_still = np.asarray(_h(mb, moving, still()))
+    h_still = np.asarray(U.bias_forces(mb, moving, still()))
     assert np.max(np.abs(h_still - h_rest)) > 1e3 * REL_IDENTITY * np.max(np.abs(h_rest))

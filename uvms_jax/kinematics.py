@@ -24,8 +24,8 @@ def joint_transform(model: Model, state: State, i: int):
     R = joint_R[i] Rot(axis[i], q_i) (3, 3, *b), p = joint_p[i] (3, *b)."""
     arm = model.arm
     one3 = jnp.ones_like(state.nu[:3])
-    axis = arm.axis[i] * one3
-    R = sp.matmul(arm.joint_R[i] * jnp.ones_like(sp.outer(one3, one3)), sp.axis_angle(axis, state.q[i]))
+    rot = sp.rot_z(state.q[i]) if model.joint_axes_z else sp.axis_angle(arm.axis[i] * one3, state.q[i])
+    R = sp.matmul(arm.joint_R[i] * jnp.ones_like(sp.outer(one3, one3)), rot)
     return R, arm.joint_p[i] * one3
 
 
