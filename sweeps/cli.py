@@ -1,6 +1,6 @@
 """`uvms`: the command line of uvms-jax.
 
-    uvms simulate      one run of the plant (open loop or a simple station-keeping PD)
+    uvms simulate      one closed-loop mission of the paper: J1..J8, trajectory, figures
     uvms bench         plant throughput and compile time vs a NumPy + Pinocchio loop
     uvms export-urdf   the model as URDF with hydrodynamic parameters
 
@@ -45,29 +45,29 @@ def _common(p: argparse.ArgumentParser, model=True):
     p.add_argument("--quiet", action="store_true", help="print only errors")
 
 
+def _mission_flags(p: argparse.ArgumentParser):
+    p.add_argument("--scenario", default="S2", help="S1 | S2 | S3 (default S2)")
+    p.add_argument("--controller", default="proposed", help="proposed (default) | pid | smc | robust")
+    p.add_argument("--gains", default=None, metavar="FILE",
+                   help="gains TOML: tables [proposed] [pid] [smc] [robust] [joints]; "
+                        "missing gains keep the paper's values")
+    p.add_argument("--duration", type=float, default=None, help="mission length [s] (default: the scenario's 50 s)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="uvms", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--version", action="store_true", help="print the version and exit")
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
 
-    s = sub.add_parser("simulate", help="one run of the plant; writes trajectory.npz, summary.json, figures",
-                       description="Simulate the UVMS for --duration seconds. With --controller hold a "
-                                   "station-keeping PD (gains from the model's mass matrix, restoring "
-                                   "forces compensated) holds the initial pose through the actuator "
-                                   "limits; with --controller none the plant moves freely under τ = 0.")
+    s = sub.add_parser("simulate", help="one closed-loop mission: metrics.json, trajectory.npz, figures",
+                       description="Run one of the paper's scenarios (S1 dynamic positioning, S2 "
+                                   "trajectory tracking with currents, S3 end-effector tracking with "
+                                   "currents) with one vehicle controller (+ the joint PID) and write "
+                                   "J1..J8 (metrics.json), the recorded trajectory and figures like the "
+                                   "paper's Figs. 4-7. Gains default to the paper's.")
     _common(s)
-    s.add_argument("--controller", default="hold", choices=["hold", "none"],
-                   help="hold: station-keeping PD (default); none: free motion")
-    s.add_argument("--duration", type=float, default=20.0, help="seconds of simulated time (default 20)")
-    s.add_argument("--dt", type=float, default=0.01, help="control period [s] (default 0.01)")
-    s.add_argument("--integrator", default=DEFAULT_METHOD, choices=METHODS,
-                   help=f"plant integrator: rk4, rk2 (Heun) or euler (semi-implicit) (default {DEFAULT_METHOD})")
-    s.add_argument("--substeps", type=int, default=DEFAULT_SUBSTEPS,
-                   help=f"plant sub-steps per control period (default {DEFAULT_SUBSTEPS})")
-    s.add_argument("--offset", type=float, nargs=3, default=[0.5, -0.3, 0.2], metavar=("X", "Y", "Z"),
-                   help="initial position error from the held set-point [m] (default 0.5 -0.3 0.2)")
-    s.add_argument("--current", type=float, nargs=3, default=[0.0, 0.0, 0.0], metavar=("VX", "VY", "VZ"),
-                   help="constant water current in the inertial frame [m/s]")
+    _mission_flags(s)
+    s.add_argument("--seed", type=int, default=None, help="disturbance seed (default 0)")
 
     b = sub.add_parser("bench", help="plant steps per second vs batch size; writes bench.json",
                        description="Open-loop plant throughput (one step = one control period of 0.01 s "

@@ -1,9 +1,8 @@
-"""`uvms simulate`: one run of the plant, open loop or held by a station-keeping PD.
+"""`uvms simulate`: one closed-loop mission -> metrics.json, trajectory.npz, figures.
 
-The PD is a placeholder until the paper's controllers land: per axis
-K_p = M_ii ω², K_d = 2 M_ii ω (ω = 0.5 rad/s, critically damped) on the body-frame
-pose error and the joint error, plus exact compensation of the restoring forces,
-passed through the actuator limits.
+Figures follow the paper's Figs. 4-7: pose tracking per axis, errors, vehicle forces,
+the adaptive parameters Θ̂_g with the true Θ_g of the whole system (proposed
+controller), and the tip path in S3.
 """
 
 from __future__ import annotations
@@ -16,114 +15,124 @@ import numpy as np
 from .cli import UsageError, resolve_model
 from .output import out_dir, write_json, write_manifest
 
-OMEGA = 0.5
-
 
 def _check(args):
-    for name in ("duration", "dt"):
-        v = getattr(args, name)
-        if not (math.isfinite(v) and v > 0):
-            raise UsageError(f"--{name} must be a positive number, got {v}")
-    if args.substeps < 1:
-        raise UsageError(f"--substeps must be >= 1, got {args.substeps}")
-    if args.dt > args.duration:
-        raise UsageError("--dt must not exceed --duration")
-    if not all(math.isfinite(x) for x in args.offset + args.current):
-        raise UsageError("--offset and --current must be finite numbers")
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise UsageError(f"--duration must be a positive number, got {args.duration}")
 
 
 def run(args) -> int:
     _check(args)
     import jax
     import jax.numpy as jnp
-    import uvms_jax as u
-    from uvms_jax import integrators, spatial as sp
-    from uvms_jax.io import preset_spec, q0_of
+    from uvms_jax import metrics, scenarios
+    from uvms_jax.controllers import common
+    from .mission import build, run as run_mission
 
     dtype = jnp.float64 if args.x64 else jnp.float32
-    model = u.cast(resolve_model(args), dtype)
-    n = model.n_joints
-    q0 = q0_of(preset_spec(model.name)) if model.name in u.PRESETS else np.zeros(n)
-    steps = int(round(args.duration / args.dt))
-    ref = u.State.make(q=q0, n=n, dtype=dtype)
-    s0 = u.State.make(p=np.asarray(args.offset), q=q0, n=n, dtype=dtype)
-    current = u.Current(velocity=jnp.asarray(args.current, dtype), acceleration=jnp.zeros(3, dtype))
-    Mdiag = jnp.diagonal(u.mass_matrix(model, ref))
-    Kp, Kd = Mdiag * OMEGA ** 2, 2.0 * Mdiag * OMEGA
-    hold = args.controller == "hold"
-
-    def control(state):
-        if not hold:
-            return jnp.zeros(6 + n, dtype)
-        R = sp.quat_to_rot(state.quat)
-        e_p = sp.matTvec(R, ref.p - state.p)                           # body-frame position error
-        dq = sp.quat_multiply(state.quat * jnp.array([1, -1, -1, -1], dtype), ref.quat)
-        e_o = 2.0 * jnp.sign(dq[0]) * dq[1:]                             # attitude error (small angles)
-        e = jnp.concatenate([e_p, e_o, ref.q - state.q])
-        g = u.bias_forces(model, u.State(state.p, state.quat, jnp.zeros(6, dtype), state.q, jnp.zeros(n, dtype)))
-        return Kp * e - Kd * state.zeta + g
-
-    def body(state, _):
-        tau = u.saturate(model, control(state))
-        nxt = integrators.step(model, state, tau, args.dt, current, args.integrator, args.substeps)
-        return nxt, (state, tau)
-
-    sim = jax.jit(lambda s: jax.lax.scan(body, s, None, length=steps))
+    mission = build(resolve_model(args), args.scenario, args.controller, args.gains, args.duration, dtype)
+    # the default disturbance spec has zero spreads: a seed changes nothing until an
+    # uncertainty spec is given (uvms montecarlo); it is drawn so the path is the same
+    dist = scenarios.draw(mission.scenario, jax.random.PRNGKey(args.seed or 0))
     t0 = time.perf_counter()
-    final, (traj, taus) = sim(s0)
-    jax.block_until_ready(final)
+    J, carry, traj = run_mission(mission, record=True, dist=dist)
+    jax.block_until_ready(J)
     wall = time.perf_counter() - t0
-
-    t = np.arange(steps) * args.dt
-    p = np.asarray(traj.p)
-    euler = np.asarray(jax.vmap(sp.quat_to_euler)(traj.quat))
-    taus = np.asarray(taus)
-    finite = bool(np.all(np.isfinite(p)))
-    err = np.linalg.norm(p - np.asarray(ref.p), axis=1)
-    out = out_dir(args, "runs/simulate")
-    np.savez(out / "trajectory.npz", t=t, p=p, euler=euler, nu=np.asarray(traj.nu), q=np.asarray(traj.q),
-             qd=np.asarray(traj.qd), tau=taus, dt=args.dt)
-    summary = {"model": model.name, "controller": args.controller, "duration": args.duration,
-               "steps": steps, "diverged": not finite,
-               "final_position_error": float(err[-1]), "max_position_error": float(err.max()),
-               "iae_position": float(np.sum(err) * args.dt),
-               "energy_J8": float(np.sum(np.linalg.norm(taus[:, :6], axis=1)) * args.dt),
-               "saturated_fraction": float(np.mean(np.any(np.isclose(np.abs(taus), np.asarray(model.actuators.tau_max), rtol=1e-4), axis=1))),
-               "wall_s": wall}
-    write_json(out / "summary.json", summary)
-    write_manifest(out, args, {"steps": steps})
-    _plot(out, t, p, euler, np.asarray(traj.q), taus, n, model.name)
+    out = out_dir(args, f"runs/simulate-{args.scenario}-{args.controller}")
+    diverged = bool(carry.diverged)
+    result = {**metrics.as_dict(J), "loss": float(np.sum(np.asarray(J[:6]))), "diverged": diverged}
+    write_json(out / "metrics.json", result)
+    tr = jax.tree_util.tree_map(np.asarray, traj)
+    ctrl = {}
+    if args.controller == "proposed":
+        ctrl = {"theta_hat": tr.ctrl.vehicle.theta_hat}
+    np.savez(out / "trajectory.npz", t=tr.t, p=tr.p, quat=tr.quat, euler=tr.euler, nu=tr.nu, q=tr.q, qd=tr.qd,
+             ref_p=tr.ref_p, ref_euler=tr.ref_euler, ref_q=tr.ref_q, tip_p=tr.tip_p, e_pose=tr.e_pose,
+             current=tr.current, tau_cmd=tr.tau_cmd, tau_applied=tr.tau_applied, **ctrl)
+    theta_true = np.asarray(jax.vmap(lambda q: common.system_restoring_params(mission.model, q))(jnp.asarray(tr.q)))
+    write_manifest(out, args, {"steps": int(mission.scenario.steps), "wall_s": wall,
+                               "model": mission.model.name})
+    _plots(out, tr, mission, theta_true, args)
     if not args.quiet:
-        print(f"{model.name}: {steps} steps of {args.dt} s ({args.controller}) in {wall:.2f} s wall "
-              f"(compile included); final position error {err[-1]:.4f} m, max {err.max():.4f} m"
-              f"{'  DIVERGED' if not finite else ''}")
-        print(f"wrote {out}/trajectory.npz, summary.json, manifest.json, simulate.png")
+        js = "  ".join(f"{k}={v:.4g}" for k, v in result.items() if k.startswith("J"))
+        print(f"{mission.model.name} {args.scenario} {args.controller}: {js}"
+              f"{'  DIVERGED' if diverged else ''}  ({wall:.1f} s wall incl. compile)")
+        print(f"wrote {out}/metrics.json, trajectory.npz, manifest.json, figures")
     return 0
 
 
-def _plot(out, t, p, euler, q, taus, n, name):
+def _plots(out, tr, mission, theta_true, args):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
-    for i, lab in enumerate("xyz"):
-        ax[0, 0].plot(t, p[:, i], label=lab)
-    ax[0, 0].set_ylabel("position [m] (NED)")
-    for i, lab in enumerate(["φ", "θ", "ψ"]):
-        ax[0, 1].plot(t, np.degrees(euler[:, i]), label=lab)
-    ax[0, 1].set_ylabel("attitude [deg]")
-    for j in range(n):
-        ax[1, 0].plot(t, np.degrees(q[:, j]), label=f"q{j + 1}")
-    ax[1, 0].set_ylabel("joint angle [deg]")
-    for i, lab in enumerate(["X", "Y", "Z", "K", "M", "N"]):
-        ax[1, 1].plot(t, taus[:, i], label=lab)
-    ax[1, 1].set_ylabel("vehicle force [N, N m]")
-    for a in ax.flat:
-        a.legend(fontsize=7, ncol=3)
+    t = tr.t
+    title = f"{mission.model.name}, {args.scenario}, {args.controller}"
+    fig, ax = plt.subplots(3, 2, figsize=(11, 8), sharex=True)
+    labels = ["x [m]", "y [m]", "z [m]", "φ [deg]", "θ [deg]", "ψ [deg]"]
+    for i in range(6):
+        a = ax[i % 3, i // 3]
+        scale = 1.0 if i < 3 else 180 / np.pi
+        act = tr.p[:, i] if i < 3 else tr.euler[:, i - 3]
+        ref = tr.ref_p[:, i] if i < 3 else tr.ref_euler[:, i - 3]
+        a.plot(t, ref * scale, "k--", lw=1, label="reference")
+        a.plot(t, act * scale, lw=1.2, label="vehicle")
+        a.set_ylabel(labels[i])
         a.grid(alpha=0.3)
-    for a in ax[1]:
+    ax[0, 0].legend(fontsize=8)
+    for a in ax[-1]:
         a.set_xlabel("t [s]")
-    fig.suptitle(f"uvms simulate: {name}")
+    fig.suptitle(f"pose tracking: {title}")
     fig.tight_layout()
-    fig.savefig(out / "simulate.png", dpi=110)
+    fig.savefig(out / "tracking.png", dpi=110)
     plt.close(fig)
+
+    fig, ax = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    for i, lab in enumerate(["e_x", "e_y", "e_z", "e_φ", "e_θ", "e_ψ"]):
+        ax[0].plot(t, tr.e_pose[:, i], lw=1, label=lab)
+    ax[0].set_ylabel("error [m, rad]")
+    ax[0].legend(fontsize=8, ncol=6)
+    for i, lab in enumerate(["X", "Y", "Z", "K", "M", "N"]):
+        ax[1].plot(t, tr.tau_applied[:, i], lw=1, label=lab)
+    ax[1].set_ylabel("applied τ_v [N, N m]")
+    ax[1].set_xlabel("t [s]")
+    ax[1].legend(fontsize=8, ncol=6)
+    for a in ax:
+        a.grid(alpha=0.3)
+    fig.suptitle(f"errors and forces: {title}")
+    fig.tight_layout()
+    fig.savefig(out / "errors_forces.png", dpi=110)
+    plt.close(fig)
+
+    if args.controller == "proposed":
+        th = tr.ctrl.vehicle.theta_hat
+        fig, ax = plt.subplots(4, 1, figsize=(9, 8), sharex=True)
+        names = ["B − W [N]", "W x_g − B x_b [N m]", "W y_g − B y_b [N m]", "W z_g − B z_b [N m]"]
+        for i in range(4):
+            ax[i].plot(t, th[:, i], label="Θ̂_g (adaptive)")
+            ax[i].plot(t, theta_true[:, i], "k--", lw=1, label="Θ_g true (whole system)")
+            ax[i].set_ylabel(names[i], fontsize=8)
+            ax[i].grid(alpha=0.3)
+        ax[0].legend(fontsize=8)
+        ax[-1].set_xlabel("t [s]")
+        fig.suptitle(f"adaptive parameters: {title}")
+        fig.tight_layout()
+        fig.savefig(out / "adaptive_parameters.png", dpi=110)
+        plt.close(fig)
+
+    if mission.scenario.kind == "tip":
+        from uvms_jax import scenarios
+        import jax
+        import jax.numpy as jnp
+        p0 = jnp.asarray(tr.tip_p[0])
+        ref = np.asarray(jax.vmap(lambda s: scenarios.tip_reference(mission.scenario, s, p0).p)(jnp.asarray(t)))
+        fig = plt.figure(figsize=(7, 6))
+        a = fig.add_subplot(projection="3d")
+        a.plot(ref[:, 0], ref[:, 1], ref[:, 2], "k--", lw=1, label="tip reference")
+        a.plot(tr.tip_p[:, 0], tr.tip_p[:, 1], tr.tip_p[:, 2], lw=1.2, label="tip")
+        a.set_xlabel("x [m]"); a.set_ylabel("y [m]"); a.set_zlabel("z [m] (down)")
+        a.invert_zaxis()
+        a.legend(fontsize=8)
+        fig.suptitle(f"tip path: {title}")
+        fig.tight_layout()
+        fig.savefig(out / "tip_path.png", dpi=110)
+        plt.close(fig)

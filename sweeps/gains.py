@@ -1,0 +1,113 @@
+"""Gains files (TOML): one table per controller, diagonals as lists, a scalar meaning that
+scalar times identity. Canonical names (design.md "Contracts"):
+
+    [proposed]   K_lambda (6), K_s (6), K_theta_inv (4), beta (scalar), K_d (6), K_w (6)
+    [pid]        K1 (6), K2 (6), K3 (6)
+    [robust]     K4 (6), K5 (6)
+    [smc]        lambda_s (6), K6 (6), K7 (6)
+    [joints]     Kp_q (n), Ki_q (n), Kd_q (n)
+
+A table may give any subset of its gains; the rest keep the paper's values. Every gain
+must be finite and >= 0. Errors name the file, the table and the field (one line).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from .cli import UsageError
+
+TABLES = ("proposed", "pid", "robust", "smc", "joints")
+
+
+def controller_module(name: str):
+    """The module of a vehicle controller (or 'joints' for the joint PID)."""
+    from uvms_jax.controllers import joint_pid, pid, proposed, robust, smc
+    mods = {"proposed": proposed, "pid": pid, "robust": robust, "smc": smc, "joints": joint_pid}
+    if name not in mods:
+        raise UsageError(f"unknown controller {name!r} (choose from proposed, pid, smc, robust)")
+    return mods[name]
+
+
+def paper_gains(table: str, n_joints: int):
+    mod = controller_module(table)
+    return mod.paper_gains(n_joints) if table == "joints" else mod.paper_gains()
+
+
+def _coerce(value, length, where):
+    """A TOML value -> float vector of `length` (None: a scalar gain)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, list)):
+        raise UsageError(f"{where}: expected a number or a list of numbers, got {value!r}")
+    if isinstance(value, list):
+        if any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in value):
+            raise UsageError(f"{where}: expected a list of numbers")
+        if length is None:
+            raise UsageError(f"{where}: expected a scalar, got a list of {len(value)}")
+        if len(value) != length:
+            raise UsageError(f"{where}: expected {length} values (or one scalar), got {len(value)}")
+        arr = np.asarray(value, dtype=float)
+    else:
+        arr = np.full(length, float(value)) if length is not None else np.asarray(float(value))
+    if not np.all(np.isfinite(arr)):
+        raise UsageError(f"{where}: gains must be finite, got {value!r}")
+    if np.any(arr < 0):
+        raise UsageError(f"{where}: gains must be >= 0, got {value!r}")
+    return arr
+
+
+def gains_from_table(table: str, data: dict, n_joints: int, where: str):
+    """The Gains dataclass of `table` with the fields of `data` replacing the paper's."""
+    base = paper_gains(table, n_joints)
+    fields = {f.name: getattr(base, f.name) for f in dataclasses.fields(base)}
+    if not isinstance(data, dict):
+        raise UsageError(f"{where}: expected a table")
+    new = {}
+    for key, value in data.items():
+        if key not in fields:
+            raise UsageError(f"{where}.{key}: unknown gain (expected {', '.join(fields)})")
+        shape = np.shape(fields[key])
+        new[key] = _coerce(value, shape[0] if shape else None, f"{where}.{key}")
+    import jax.numpy as jnp
+    return dataclasses.replace(base, **{k: jnp.asarray(v, jnp.asarray(fields[k]).dtype) for k, v in new.items()})
+
+
+def read_gains_file(path, n_joints: int) -> dict:
+    """{table: Gains} for every table of the file (others are absent)."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise UsageError(f"{path}: no such gains file") from None
+    except tomllib.TOMLDecodeError as e:
+        raise UsageError(f"{path}: malformed TOML ({e})") from None
+    out = {}
+    for table, body in data.items():
+        if table not in TABLES:
+            raise UsageError(f"{path}: unknown table [{table}] (expected {', '.join(TABLES)})")
+        out[table] = gains_from_table(table, body, n_joints, f"{path}: [{table}]")
+    return out
+
+
+def write_gains_file(path, gains_by_table: dict) -> None:
+    """Write {table: Gains} in the same format (readable by every command)."""
+    lines = []
+    for table, g in gains_by_table.items():
+        lines.append(f"[{table}]")
+        for f in dataclasses.fields(g):
+            v = np.asarray(getattr(g, f.name), dtype=float)
+            text = repr(float(v)) if v.ndim == 0 else "[" + ", ".join(repr(float(x)) for x in v) + "]"
+            lines.append(f"{f.name} = {text}")
+        lines.append("")
+    tmp = Path(str(path) + ".tmp")
+    tmp.write_text("\n".join(lines))
+    tmp.replace(path)
+
+
+def check_positive_float(name, value):
+    if not (math.isfinite(value) and value > 0):
+        raise UsageError(f"--{name} must be a positive number, got {value}")

@@ -1,0 +1,95 @@
+"""One closed-loop mission as the commands build it: model, scenario, controller, gains,
+nominal model and (for tip tasks) the inverse-kinematics planner, resolved from CLI
+arguments; and the jitted runner shared by `simulate` and `table`."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+
+from .cli import UsageError, resolve_model
+from .gains import controller_module, paper_gains, read_gains_file
+
+CONTROLLERS = ("pid", "smc", "robust", "proposed")
+SCENARIOS = ("S1", "S2", "S3")
+
+
+@dataclasses.dataclass
+class Mission:
+    """Everything one run needs (host-side container; the pytrees inside are traced)."""
+    model: Any
+    scenario: Any
+    controller: Any
+    gains: Any
+    nominal: Any
+    q0: Any
+    planner: Any
+    planner_params: Any
+    name: str
+    controller_name: str
+
+
+def q0_for(model):
+    import uvms_jax as u
+    from uvms_jax.io import preset_spec, q0_of
+    return q0_of(preset_spec(model.name)) if model.name in u.PRESETS else np.zeros(model.n_joints)
+
+
+def make_controller(name: str):
+    from uvms_jax.controllers import common, joint_pid
+    mod = controller_module(name)
+    return common.combine(mod.make(), joint_pid.make())
+
+
+def build(model, scenario: str, controller: str, gains_file=None, duration=None, dtype=None) -> Mission:
+    """A Mission from names (UsageError on unknown names or bad gains)."""
+    import jax.numpy as jnp
+    import uvms_jax as u
+    from uvms_jax import ik, scenarios
+    from uvms_jax.controllers import common
+    if controller not in CONTROLLERS:
+        raise UsageError(f"unknown controller {controller!r} (choose from {', '.join(CONTROLLERS)})")
+    if scenario not in SCENARIOS:
+        raise UsageError(f"unknown scenario {scenario!r} (choose from {', '.join(SCENARIOS)})")
+    dtype = dtype or jnp.zeros(()).dtype
+    model = u.cast(model, dtype)
+    n = model.n_joints
+    overrides = {} if duration is None else {"duration": float(duration)}
+    try:
+        scn = scenarios.make(scenario, dtype=dtype, **overrides)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    vehicle_gains, joint_gains = paper_gains(controller, n), paper_gains("joints", n)
+    if gains_file:
+        tables = read_gains_file(gains_file, n)
+        vehicle_gains = tables.get(controller, vehicle_gains)
+        joint_gains = tables.get("joints", joint_gains)
+    gains = u.cast(common.Combined(vehicle=vehicle_gains, joints=joint_gains), dtype)
+    q0 = jnp.asarray(q0_for(model), dtype)
+    planner = planner_params = None
+    if scn.kind == "tip":
+        planner, planner_params = ik.make(), ik.IKParams.default(q0, dtype)
+    nominal = u.cast(common.nominal_from_model(model), dtype)
+    return Mission(model=model, scenario=scn, controller=make_controller(controller), gains=gains,
+                   nominal=nominal, q0=q0, planner=planner, planner_params=planner_params,
+                   name=scenario, controller_name=controller)
+
+
+def runner(mission: Mission, record: bool):
+    """A jitted function (gains, scenario, model, nominal, dist) -> (J, carry, traj) for this
+    mission's structure; gains and every number are arguments (no recompiles across values)."""
+    import jax
+    from uvms_jax.rollout import simulate
+
+    def run(gains, scn, model, nominal, q0, planner_params, dist):
+        return simulate(model, mission.controller, gains, nominal, scn, dist, record=record, q0=q0,
+                        planner=mission.planner, planner_params=planner_params)
+    return jax.jit(run)
+
+
+def run(mission: Mission, record: bool = True, dist=None, fn=None):
+    fn = fn or runner(mission, record)
+    return fn(mission.gains, mission.scenario, mission.model, mission.nominal, mission.q0,
+              mission.planner_params, dist)
