@@ -1,6 +1,7 @@
 """`uvms`: the command line of uvms-jax.
 
     uvms simulate      one closed-loop mission of the paper: J1..J8, trajectory, figures
+    uvms table         the paper's Table 1: 4 controllers x S1-S3 beside the paper's values
     uvms bench         plant throughput and compile time vs a NumPy + Pinocchio loop
     uvms export-urdf   the model as URDF with hydrodynamic parameters
 
@@ -69,6 +70,19 @@ def build_parser() -> argparse.ArgumentParser:
     _mission_flags(s)
     s.add_argument("--seed", type=int, default=None, help="disturbance seed (default 0)")
 
+    t = sub.add_parser("table", help="the paper's Table 1: 4 controllers x S1-S3; table1.csv, table1.md",
+                       description="Run every controller on every scenario with the paper's gains (or "
+                                   "--gains FILE), beside the paper's Table 1, and report for each column "
+                                   "whether our best controller is the paper's. β, which the paper does "
+                                   "not give, is chosen by a small sweep on S1 and S2 (--beta-grid).")
+    _common(t)
+    t.add_argument("--scenarios", default="S1,S2,S3", help="comma-separated (default S1,S2,S3)")
+    t.add_argument("--controllers", default="pid,smc,robust,proposed", help="comma-separated (default all four)")
+    t.add_argument("--gains", default=None, metavar="FILE", help="gains TOML (missing gains: the paper's)")
+    t.add_argument("--duration", type=float, default=None, help="mission length [s] (default 50)")
+    t.add_argument("--beta-grid", default="0,0.001,0.01,0.1",
+                   help="β values to choose from (default 0,0.001,0.01,0.1; one value skips the sweep)")
+
     b = sub.add_parser("bench", help="plant steps per second vs batch size; writes bench.json",
                        description="Open-loop plant throughput (one step = one control period of 0.01 s "
                                    "with all its sub-steps) after compilation, median of --repeats runs, "
@@ -131,6 +145,8 @@ def main(argv=None) -> int:
         try:
             if args.command == "simulate":
                 from .simulate import run
+            elif args.command == "table":
+                from .table import run
             elif args.command == "bench":
                 from .bench import run
             else:
