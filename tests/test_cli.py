@@ -18,8 +18,8 @@ def run(capsys, *argv):
     (["simulate", "--preset", "nope"], "unknown preset 'nope'"),
     (["simulate", "--duration", "-1"], "--duration must be a positive number"),
     (["simulate", "--duration", "nan"], "--duration must be a positive number"),
-    (["simulate", "--substeps", "0"], "--substeps must be >= 1"),
-    (["simulate", "--integrator", "leapfrog"], "invalid choice"),
+    (["bench", "--substeps", "0"], "--substeps must be >= 1"),
+    (["bench", "--integrator", "leapfrog"], "invalid choice"),
     (["simulate", "--bogus"], "unrecognized arguments"),
     (["bench", "--batches", "0"], "--batches needs positive integers"),
     (["bench", "--batches", "a,b"], "--batches must be comma-separated integers"),
@@ -47,16 +47,17 @@ def test_malformed_model_file_exits_2(capsys, tmp_path):
 
 
 def test_simulate_writes_outputs(capsys, tmp_path):
-    rc, out, err = run(capsys, "simulate", "--duration", "0.2", "--out", str(tmp_path), "--quiet")
+    rc, out, err = run(capsys, "simulate", "--scenario", "S1", "--controller", "proposed", "--duration", "0.2",
+                       "--out", str(tmp_path), "--quiet")
     assert rc == 0, err
-    summary = json.loads((tmp_path / "summary.json").read_text())
-    assert summary["steps"] == 20 and summary["diverged"] is False
+    met = json.loads((tmp_path / "metrics.json").read_text())
     traj = np.load(tmp_path / "trajectory.npz")
-    assert traj["p"].shape == (20, 3) and traj["q"].shape == (20, 6) and traj["tau"].shape == (20, 12)
-    # the hold controller pulls the vehicle back towards the set-point
-    err0 = np.linalg.norm(traj["p"][0]); err1 = np.linalg.norm(traj["p"][-1])
-    assert err1 < err0
-    assert (tmp_path / "simulate.png").stat().st_size > 10_000
+    assert traj["p"].shape == (20, 3) and traj["q"].shape == (20, 6) and traj["tau_applied"].shape == (20, 12)
+    assert traj["theta_hat"].shape == (20, 4)
+    # J1 is the integral of |e_x| over the recorded samples (left Riemann sum, dt = 0.01)
+    assert met["J1"] == pytest.approx(np.sum(np.abs(traj["e_pose"][:, 0])) * 0.01, rel=1e-4)
+    for fig in ("tracking.png", "errors_forces.png", "adaptive_parameters.png"):
+        assert (tmp_path / fig).stat().st_size > 10_000
     assert json.loads((tmp_path / "manifest.json").read_text())["versions"]["jax"]
 
 
@@ -108,3 +109,44 @@ def test_bad_urdf_exits_2(capsys, tmp_path, body, needle):
     rc, _, err = run(capsys, "simulate", "--model", str(path), "--duration", "0.05")
     lines = [l for l in err.splitlines() if l.strip()]
     assert rc == 2 and len(lines) == 1 and needle in lines[0], err
+
+
+@pytest.mark.parametrize("toml, needle", [
+    ("[proposed]\nK_s = [1, 2, 3]\n", "[proposed].K_s: expected 6 values"),
+    ("[proposed]\nK_s = -5\n", "[proposed].K_s: gains must be >= 0"),
+    ("[proposed]\nbeta = nan\n", "[proposed].beta: gains must be finite"),
+    ("[proposed]\nK_q = 1\n", "[proposed].K_q: unknown gain"),
+    ("[pidd]\nK1 = 1\n", "unknown table [pidd]"),
+    ("[joints]\nKp_q = [1, 2]\n", "[joints].Kp_q: expected 6 values"),
+    ("[proposed\n", "malformed TOML"),
+])
+def test_bad_gains_file_exits_2_naming_the_field(capsys, tmp_path, toml, needle):
+    path = tmp_path / "gains.toml"
+    path.write_text(toml)
+    rc, _, err = run(capsys, "simulate", "--gains", str(path), "--duration", "0.05")
+    lines = [l for l in err.splitlines() if l.strip()]
+    assert rc == 2 and len(lines) == 1 and needle in lines[0], err
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["simulate", "--scenario", "S9"], "unknown scenario 'S9'"),
+    (["simulate", "--controller", "lqr"], "unknown controller 'lqr'"),
+    (["table", "--scenarios", "S1,S7"], "unknown name 'S7'"),
+    (["table", "--beta-grid", "-1"], "finite numbers >= 0"),
+])
+def test_bad_mission_names_exit_2(capsys, argv, needle):
+    rc, _, err = run(capsys, *argv)
+    assert rc == 2 and needle in err, err
+
+
+def test_simulate_s3_with_gains_file_writes_metrics_and_figures(capsys, tmp_path):
+    gains = tmp_path / "g.toml"
+    gains.write_text("[smc]\nK6 = [0.5, 0.5, 0.5, 1, 1, 1]\n[joints]\nKp_q = 1500\n")
+    rc, _, err = run(capsys, "simulate", "--scenario", "S3", "--controller", "smc", "--gains", str(gains),
+                     "--duration", "0.3", "--out", str(tmp_path), "--quiet")
+    assert rc == 0, err
+    met = json.loads((tmp_path / "metrics.json").read_text())
+    assert set(met) == {f"J{i}" for i in range(1, 9)} | {"loss", "diverged"} and met["diverged"] is False
+    assert all(np.isfinite(met[f"J{i}"]) for i in range(1, 9))
+    for fig in ("tracking.png", "errors_forces.png", "tip_path.png"):
+        assert (tmp_path / fig).stat().st_size > 10_000
