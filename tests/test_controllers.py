@@ -216,9 +216,12 @@ def _setpoint(model, nominal, ctrl, gains, steps=2000):
 
 # (controller, factory, final error bound at 20 s [m], attitude bound [rad]); measured values in
 # the report: proposed 0.147, smc < 1e-3, robust 0.78 (K_4 = 0.1: a 10 s time constant),
-# pid 1.16 (bounded swing: the paper's PD is barely damped on the Phoenix).
+# pid 0.65 (bounded swing: the paper's PD is barely damped on the Phoenix). PID attitude bound:
+# with the preset's 5 kN / 5 kN m actuator limits (raised from 2 kN, which kept the PID
+# saturated 92 % of the time and its roll below 0.48 rad) the PID swings to 0.87 rad in roll
+# (the Phoenix has no roll damping at hover) and recovers; the 'dt'/'sum' readings capsize (π).
 SETPOINT_CASES = [("proposed", proposed, {}, 0.2, 0.02), ("smc", smc, {}, 0.01, 0.1),
-                  ("robust", robust, {}, 0.9, 0.1), ("pid", pid, {}, 1.4, 0.6)]
+                  ("robust", robust, {}, 0.9, 0.1), ("pid", pid, {}, 1.4, 1.0)]
 
 
 @pytest.mark.parametrize("name,mod,kw,final_bound,att_bound", SETPOINT_CASES, ids=[c[0] for c in SETPOINT_CASES])
@@ -237,7 +240,7 @@ def test_pid_readings_matter(model, paper_nominal):
     effective K_2/dt) capsize the Phoenix within 20 s; the default 'k2dt' does not (above)."""
     for reading in ("dt", "sum"):
         err, att, _ = _setpoint(model, paper_nominal, pid.make(integral=reading), pid.paper_gains())
-        assert att.max() > 0.75 or not np.all(np.isfinite(att))        # φ or ψ beyond 43°
+        assert att.max() > 2.5 or not np.all(np.isfinite(att))         # capsized (measured ≈ π)
         assert err[-1] > 3.0
 
 
