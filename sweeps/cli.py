@@ -2,6 +2,8 @@
 
     uvms simulate      one closed-loop mission of the paper: J1..J8, trajectory, figures
     uvms table         the paper's Table 1: 4 controllers x S1-S3 beside the paper's values
+    uvms sweep         gain sets x seeds from a design: results.csv, manifest.json, heat map
+    uvms montecarlo    one gain set under sampled uncertainty, controllers on the same draws
     uvms bench         plant throughput and compile time vs a NumPy + Pinocchio loop
     uvms export-urdf   the model as URDF with hydrodynamic parameters
 
@@ -101,6 +103,31 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--baseline-steps", type=int, default=100,
                    help="steps of the NumPy + Pinocchio baseline loop (0 skips it)")
 
+    w = sub.add_parser("sweep", help="gain sets x seeds from a design TOML: results.csv, manifest.json, heat map",
+                       description="Evaluate every gain set of a design (grid, random or Latin hypercube "
+                                   "over the controller's gains) on N seeds of the scenario's disturbances "
+                                   "in one compiled, sharded program, chunk by chunk. results.csv is "
+                                   "appended and flushed per chunk; rerunning the same command resumes.")
+    w.add_argument("design", metavar="DESIGN.toml", help="sweep design (see design.md 'Contracts')")
+    _common(w)
+    w.add_argument("--chunk", type=int, default=None, help="gain sets per compiled batch (default 256)")
+    w.add_argument("--seeds", type=int, default=None, help="seeds per gain set (default: the design's)")
+    w.add_argument("--duration", type=float, default=None, help="mission length [s] (default: the scenario's 50 s)")
+
+    mc = sub.add_parser("montecarlo", help="one gain set under sampled uncertainty: samples.csv, summary.json",
+                        description="Stress the controllers' gains (the paper's, or --gains FILE) under "
+                                    "sampled model errors (mass, added mass, damping, COM/COB, an "
+                                    "end-effector payload) and disturbances (current amplitude and phase, "
+                                    "Gauss-Markov current, sensor noise, initial pose), every controller "
+                                    "on the same draws. --uncertainty FILE names a distribution per "
+                                    "quantity (see sweeps/montecarlo.py); without it a documented default.")
+    _common(mc)
+    _mission_flags(mc)
+    mc.add_argument("--controllers", default="proposed", help="comma-separated controllers on the same draws")
+    mc.add_argument("--uncertainty", default=None, metavar="FILE", help="uncertainty spec TOML")
+    mc.add_argument("--samples", type=int, default=None, help="number of samples (default: the spec's, or 64)")
+    mc.add_argument("--seed", type=int, default=None, help="seed of the draws (default: the spec's, or 0)")
+
     e = sub.add_parser("export-urdf", help="write the model as URDF (with hydrodynamic parameters)",
                        description="Write a URDF of the model that round-trips through `--model FILE.urdf` "
                                    "and loads in rigid-body tools (Pinocchio, ROS). Hydrodynamic parameters "
@@ -147,8 +174,12 @@ def main(argv=None) -> int:
                 from .simulate import run
             elif args.command == "table":
                 from .table import run
+            elif args.command == "montecarlo":
+                from .montecarlo import run
             elif args.command == "bench":
                 from .bench import run
+            elif args.command == "sweep":
+                from .sweep import run
             else:
                 from .export import run
             return run(args) or 0

@@ -1,0 +1,257 @@
+"""`uvms montecarlo`: one gain set (per controller) under sampled uncertainty.
+
+An uncertainty spec (TOML) names a distribution per quantity::
+
+    [montecarlo]
+    samples = 64            # overridden by --samples
+    seed = 0
+    [montecarlo.failure]    # a sample fails if it diverged or any listed index exceeds its threshold
+    J7 = 1.5
+    [uncertainty.mass_scale]          # every mass and rigid inertia (vehicle and links) x s
+    dist = "uniform"
+    low = 0.95
+    high = 1.05
+
+Quantities (model): mass_scale, added_mass_scale, damping_scale (vehicle D_L, D_Q and link
+drag), com_shift, cob_shift (vehicle, metres, the same draw on all three axes' σ),
+payload (kg at the end effector, added to the last link); (disturbance, see
+`uvms_jax.scenarios.DisturbanceSpec`): current_scale, current_phase, gm_sigma,
+noise_pos, noise_att, noise_lin_vel, noise_ang_vel, noise_q, noise_qd, init_pos,
+init_att — these are spreads, given as `value = x`. Distributions: uniform(low, high),
+normal(mean, std), lognormal(mean, sigma) (of the log), fixed(value). Without a file the
+DEFAULT below is used. All controllers see the same draws.
+
+Writes samples.csv (one row per sample and controller: the drawn values and J1..J8,
+loss, diverged, failed), summary.json (the contract layout for the first controller,
+and `by_controller` for all) and boxplots.png.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from .cli import UsageError, resolve_model
+from .output import out_dir, write_json, write_manifest
+
+MODEL_KEYS = ("mass_scale", "added_mass_scale", "damping_scale", "com_shift", "cob_shift", "payload")
+DIST_KEYS = ("current_scale", "current_phase", "gm_sigma", "noise_pos", "noise_att", "noise_lin_vel",
+             "noise_ang_vel", "noise_q", "noise_qd", "init_pos", "init_att")
+
+DEFAULT = {
+    "mass_scale": {"dist": "uniform", "low": 0.95, "high": 1.05},
+    "added_mass_scale": {"dist": "uniform", "low": 0.8, "high": 1.2},
+    "damping_scale": {"dist": "uniform", "low": 0.7, "high": 1.3},
+    "com_shift": {"dist": "normal", "mean": 0.0, "std": 0.005},
+    "payload": {"dist": "uniform", "low": 0.0, "high": 20.0},
+    "current_scale": {"value": 0.2},
+    "current_phase": {"value": 0.5},
+    "noise_pos": {"value": 0.005},
+    "noise_att": {"value": 0.002},
+    "init_pos": {"value": 0.1},
+}
+DEFAULT_FAILURE = {"J7": 2.0}
+J_NAMES = [f"J{i}" for i in range(1, 9)]
+
+
+def _dist(name, spec):
+    where = f"[uncertainty.{name}]"
+    if not isinstance(spec, dict):
+        raise UsageError(f"{where}: expected a table")
+    kind = spec.get("dist", "fixed")
+    keys = {"uniform": ("low", "high"), "normal": ("mean", "std"), "lognormal": ("mean", "sigma"),
+            "fixed": ("value",)}
+    if kind not in keys:
+        raise UsageError(f"{where}.dist: unknown distribution {kind!r} (uniform, normal, lognormal, fixed)")
+    for k in spec:
+        if k != "dist" and k not in keys[kind]:
+            raise UsageError(f"{where}.{k}: unknown key for {kind} (expected {', '.join(keys[kind])})")
+    vals = {}
+    for k in keys[kind]:
+        v = spec.get(k)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise UsageError(f"{where}.{k}: expected a finite number, got {v!r}")
+        vals[k] = float(v)
+    if kind == "uniform" and not vals["low"] < vals["high"]:
+        raise UsageError(f"{where}: low must be < high")
+    if kind in ("normal", "lognormal") and vals.get("std", vals.get("sigma")) < 0:
+        raise UsageError(f"{where}: the spread must be >= 0")
+    if name in DIST_KEYS and (kind != "fixed" or vals["value"] < 0):
+        raise UsageError(f"{where}: a disturbance spread is given as value = x >= 0")
+    return kind, vals
+
+
+def read_spec(path):
+    """(uncertainty {name: (kind, vals)}, montecarlo settings dict) from a TOML file (or defaults)."""
+    if path is None:
+        raw, mc = DEFAULT, {}
+    else:
+        try:
+            data = tomllib.loads(Path(path).read_text())
+        except FileNotFoundError:
+            raise UsageError(f"{path}: no such uncertainty file") from None
+        except tomllib.TOMLDecodeError as e:
+            raise UsageError(f"{path}: malformed TOML ({e})") from None
+        for k in data:
+            if k not in ("uncertainty", "montecarlo"):
+                raise UsageError(f"{path}: unknown table [{k}] (expected uncertainty, montecarlo)")
+        raw, mc = data.get("uncertainty", {}), data.get("montecarlo", {})
+    out = {}
+    for name, spec in raw.items():
+        if name not in MODEL_KEYS + DIST_KEYS:
+            raise UsageError(f"[uncertainty.{name}]: unknown quantity (expected {', '.join(MODEL_KEYS + DIST_KEYS)})")
+        out[name] = _dist(name, spec)
+    return out, mc
+
+
+def draw_model_values(unc, samples, rng):
+    """{name: (samples,) array} for the model quantities."""
+    vals = {}
+    for name in MODEL_KEYS:
+        if name not in unc:
+            continue
+        kind, v = unc[name]
+        if kind == "uniform":
+            vals[name] = rng.uniform(v["low"], v["high"], samples)
+        elif kind == "normal":
+            vals[name] = rng.normal(v["mean"], v["std"], samples)
+        elif kind == "lognormal":
+            vals[name] = np.exp(rng.normal(v["mean"], v["sigma"], samples))
+        else:
+            vals[name] = np.full(samples, v["value"])
+    return vals
+
+
+def perturb(model, v):
+    """The model with one draw `v` ({name: scalar}) applied; pure JAX (vmappable)."""
+    import jax.numpy as jnp
+    veh, arm = model.vehicle, model.arm
+    ms = v.get("mass_scale", 1.0)
+    am = v.get("added_mass_scale", 1.0)
+    ds = v.get("damping_scale", 1.0)
+    veh = dataclasses.replace(
+        veh, mass=veh.mass * ms, inertia=veh.inertia * ms, weight=veh.weight * ms,
+        added_mass=veh.added_mass * am, damping_linear=veh.damping_linear * ds,
+        damping_quadratic=veh.damping_quadratic * ds,
+        com=veh.com + v.get("com_shift", 0.0) * jnp.ones(3, veh.com.dtype),
+        cob=veh.cob + v.get("cob_shift", 0.0) * jnp.ones(3, veh.cob.dtype))
+    mass = arm.mass * ms
+    inertia = arm.inertia * ms
+    com = arm.com
+    if model.n_joints and "payload" in v:
+        # a point payload at the tool point, folded into the last link (parallel axes)
+        mp = v["payload"]
+        m_last, c_last = mass[-1], com[-1]
+        r = arm.tool_p
+        m_new = m_last + mp
+        c_new = (m_last * c_last + mp * r) / m_new
+        def pa(m, d):     # point-mass inertia about a point at offset d: m (|d|² I − d dᵀ)
+            return m * (jnp.dot(d, d) * jnp.eye(3, dtype=d.dtype) - jnp.outer(d, d))
+        I_new = inertia[-1] + pa(m_last, c_last - c_new) + pa(mp, r - c_new)
+        mass, com, inertia = mass.at[-1].set(m_new), com.at[-1].set(c_new), inertia.at[-1].set(I_new)
+    arm = dataclasses.replace(arm, mass=mass, inertia=inertia, com=com, added_mass=arm.added_mass * am,
+                              drag_linear=arm.drag_linear * ds, drag_quadratic=arm.drag_quadratic * ds,
+                              drag_quadratic_norm=arm.drag_quadratic_norm * ds)
+    return dataclasses.replace(model, vehicle=veh, arm=arm)
+
+
+def _stats(x):
+    x = np.asarray(x, float)
+    if x.size == 0:
+        return {k: None for k in ("mean", "std", "q05", "q50", "q95", "worst")}
+    return {"mean": float(x.mean()), "std": float(x.std()), "q05": float(np.quantile(x, 0.05)),
+            "q50": float(np.quantile(x, 0.5)), "q95": float(np.quantile(x, 0.95)), "worst": float(x.max())}
+
+
+def summarise(J, diverged, failure):
+    """Contract layout: {J1..J8, loss: stats over non-diverged samples}, failure_rate, samples, diverged."""
+    J = np.asarray(J, float)
+    ok = ~np.asarray(diverged, bool)
+    loss = J[:, :6].sum(axis=1)
+    failed = ~ok
+    for name, thr in failure.items():
+        failed |= J[:, J_NAMES.index(name)] > thr
+    out = {n: _stats(J[ok, i]) for i, n in enumerate(J_NAMES)}
+    out["loss"] = _stats(loss[ok])
+    out.update(failure_rate=float(failed.mean()), samples=int(len(J)), diverged=int((~ok).sum()),
+               failure_thresholds=failure)
+    return out, failed, loss
+
+
+def run(args) -> int:
+    import jax
+    import jax.numpy as jnp
+    from uvms_jax import scenarios
+    from uvms_jax.rollout import simulate
+    from .mission import CONTROLLERS, build
+    unc, mc = read_spec(args.uncertainty)
+    samples = args.samples if args.samples is not None else mc.get("samples", 64)
+    if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
+        raise UsageError(f"--samples must be a positive integer, got {samples!r}")
+    failure = dict(DEFAULT_FAILURE if args.uncertainty is None else mc.get("failure", {}))
+    for k, thr in failure.items():
+        if k not in J_NAMES or isinstance(thr, bool) or not isinstance(thr, (int, float)) or not math.isfinite(thr):
+            raise UsageError(f"[montecarlo.failure].{k}: expected J1..J8 = a finite threshold")
+    ctrls = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    for c in ctrls:
+        if c not in CONTROLLERS:
+            raise UsageError(f"--controllers: unknown controller {c!r} (choose from {', '.join(CONTROLLERS)})")
+    seed = args.seed if args.seed is not None else int(mc.get("seed", 0))
+    dtype = jnp.float64 if args.x64 else jnp.float32
+    base = resolve_model(args)
+    out = out_dir(args, "runs/montecarlo")
+    say = (lambda *a: None) if args.quiet else print
+
+    rng = np.random.default_rng(seed)
+    values = draw_model_values(unc, samples, rng)
+    spec = scenarios.DisturbanceSpec(**{k: unc[k][1]["value"] for k in DIST_KEYS if k in unc})
+    keys = jax.random.split(jax.random.PRNGKey(seed), samples)
+    vals_j = {k: jnp.asarray(v, dtype) for k, v in values.items()}
+    rows, by_ctrl = [], {}
+    for c in ctrls:
+        m = build(base, args.scenario, c, args.gains, args.duration, dtype)
+        dists = jax.vmap(lambda k: scenarios.draw(m.scenario, k, spec))(keys)
+
+        def one(v, d, m=m):
+            model = perturb(m.model, v)
+            J, carry, _ = simulate(model, m.controller, m.gains, m.nominal, m.scenario, d, q0=m.q0,
+                                   planner=m.planner, planner_params=m.planner_params)
+            return J, carry.diverged
+        J, div = jax.jit(jax.vmap(one))(vals_j, dists)
+        J, div = np.asarray(J, float), np.asarray(div, bool)
+        summary, failed, loss = summarise(J, div, failure)
+        by_ctrl[c] = summary
+        for i in range(samples):
+            rows.append([i, c] + [values[k][i] for k in values] + list(J[i]) + [loss[i], bool(div[i]), bool(failed[i])])
+        say(f"  {c}: failure rate {summary['failure_rate']:.3f}, diverged {summary['diverged']}/{samples}, "
+            f"loss q50 {summary['loss']['q50']}, J7 q95 {summary['J7']['q95']}")
+    header = ["sample", "controller"] + list(values) + J_NAMES + ["loss", "diverged", "failed"]
+    text = [",".join(header)] + [",".join(f"{x:.6g}" if isinstance(x, float) else str(x).lower() if isinstance(x, bool)
+                                          else str(x) for x in r) for r in rows]
+    (out / "samples.csv").write_text("\n".join(text) + "\n")
+    write_json(out / "summary.json", {**by_ctrl[ctrls[0]], "controller": ctrls[0], "by_controller": by_ctrl})
+    write_manifest(out, args, {"samples": samples, "seed": seed, "uncertainty": {k: list(v) for k, v in unc.items()}})
+    _boxplots(out, rows, header, ctrls)
+    say(f"wrote {out}/samples.csv, summary.json, boxplots.png")
+    return 0
+
+
+def _boxplots(out, rows, header, ctrls):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, 4, figsize=(13, 3.5))
+    for ax, name in zip(axes, ["loss", "J3", "J7", "J8"]):
+        j = header.index(name)
+        data = [[r[j] for r in rows if r[1] == c and not r[-2]] for c in ctrls]
+        ax.boxplot(data, tick_labels=ctrls)
+        ax.set_title(name)
+        ax.grid(alpha=0.3)
+    fig.suptitle("Monte Carlo: distributions over samples (diverged samples left out)")
+    fig.tight_layout()
+    fig.savefig(out / "boxplots.png", dpi=110)
+    plt.close(fig)

@@ -1,0 +1,252 @@
+"""`uvms sweep`: designs, bad input, chunking with one compiled program, resume after an
+interruption (truncation and a real kill -9), and the sharded path on 2 host devices.
+
+Tiny missions (0.1 s of S2, proposed controller, 5 gain sets x 2 seeds) keep it cheap;
+the subprocess runs share a persistent compilation cache."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sweeps.cli import main
+from sweeps.design import parse_text
+
+ROOT = Path(__file__).resolve().parents[1]
+DESIGN = """
+[sweep]
+scenario = "S2"
+controller = "proposed"
+seeds = 2
+method = "grid"
+[sweep.gains.K_s]
+values = [500, 1000, 2000, 4000, 8000]
+"""
+FLAGS = ["--duration", "0.1", "--chunk", "2", "--quiet"]
+
+
+def _one_line_error(capsys, argv, needle):
+    rc = main(argv)
+    err = capsys.readouterr().err
+    lines = [l for l in err.splitlines() if l.strip()]
+    assert rc == 2 and len(lines) == 1 and needle in lines[0], err
+    assert "Traceback" not in err
+
+
+# --- designs -----------------------------------------------------------------------------
+
+def test_grid_product_log_spacing_and_index():
+    d = parse_text("""[sweep]
+method = "grid"
+samples = 64
+[sweep.gains.K_s]
+values = [1, 2]
+[sweep.gains."K_d[2]"]
+min = 1
+max = 100
+n = 3
+scale = "log"
+""")
+    assert d.columns == ["K_s", "K_d[2]"] and d.table.shape == (6, 2)
+    np.testing.assert_allclose(d.table[:3, 1], [1, 10, 100])
+    np.testing.assert_allclose(d.table[:, 0], [1, 1, 1, 2, 2, 2])
+    assert d.params[1].gain == "K_d" and d.params[1].index == 2
+
+
+@pytest.mark.parametrize("method", ["random", "lhs"])
+def test_random_and_lhs_counts_bounds(method):
+    d = parse_text(f"""[sweep]
+method = "{method}"
+samples = 20
+seed = 3
+[sweep.gains.beta]
+min = 0.001
+max = 10
+scale = "log"
+[sweep.gains."K_s[0]"]
+min = 100
+max = 200
+""")
+    t = d.table
+    assert t.shape == (20, 2)
+    assert np.all((t[:, 0] >= 0.001) & (t[:, 0] <= 10)) and np.all((t[:, 1] >= 100) & (t[:, 1] <= 200))
+    if method == "lhs":   # one point per stratum of each dimension (log space for beta)
+        u0 = (np.log(t[:, 0]) - np.log(0.001)) / (np.log(10) - np.log(0.001))
+        assert sorted(np.floor(u0 * 20).astype(int)) == list(range(20))
+        assert sorted(np.floor((t[:, 1] - 100) / 100 * 20).astype(int)) == list(range(20))
+    again = parse_text(f"[sweep]\nmethod = '{method}'\nsamples = 20\nseed = 3\n"
+                       "[sweep.gains.beta]\nmin = 0.001\nmax = 10\nscale = 'log'\n"
+                       "[sweep.gains.'K_s[0]']\nmin = 100\nmax = 200\n")
+    np.testing.assert_array_equal(again.table, t)
+
+
+BAD = [
+    ("[sweep]\n[sweep.gains.K_zz]\nvalues = [1]\n", "unknown parameter 'K_zz'"),
+    ("[sweep]\n[sweep.gains.K_s]\nvalues = []\n", "empty range"),
+    ("[sweep]\n[sweep.gains.K_s]\nmin = 1\nmax = 2\nn = 0\n", "must be >= 1"),
+    ("[sweep]\n[sweep.gains.K_s]\nmin = 5\nmax = 2\nn = 3\n", "min must be < max"),
+    ("[sweep]\n[sweep.gains.K_s]\nmin = 0\nmax = 2\nn = 3\nscale = 'log'\n", "log scale needs min > 0"),
+    ("[sweep]\nmethod = 'lhs'\nsamples = 0\n[sweep.gains.K_s]\nmin = 1\nmax = 2\n", "samples: must be >= 1"),
+    ("[sweep]\n[sweep.gains.K_s]\nvalues = [-1, 2]\n", "gains must be >= 0"),
+    ("[sweep]\n[sweep.gains.K_s]\nvalues = [nan]\n", "must be finite"),
+    ("[sweep]\n[sweep.gains.K_s]\nvalues = [1, \n", "malformed TOML"),
+    ("[sweep]\nmethod = 'sobol'\n[sweep.gains.K_s]\nvalues = [1]\n", "unknown method 'sobol'"),
+    ("[sweep]\nsamplez = 3\n[sweep.gains.K_s]\nvalues = [1]\n", "unknown key 'samplez'"),
+    ("[sweep]\n[sweep.gains.K_s]\nvalues = [1]\nstep = 2\n", "unknown key 'step'"),
+    ("[sweep]\n[sweep.gains.'K_s[6]']\nvalues = [1]\n", "out of range"),
+    ("[sweep]\n", "no parameters"),
+]
+
+
+@pytest.mark.parametrize("text, needle", BAD)
+def test_bad_design_exits_2_one_line(capsys, tmp_path, text, needle):
+    path = tmp_path / "d.toml"
+    path.write_text(text)
+    out = tmp_path / "out"
+    _one_line_error(capsys, ["sweep", str(path), "--out", str(out)], needle)
+    assert not out.exists()          # nothing partial that a rerun would trust
+
+
+def test_bad_flags_exit_2(capsys, tmp_path):
+    path = tmp_path / "d.toml"
+    path.write_text(DESIGN)
+    _one_line_error(capsys, ["sweep", str(tmp_path / "none.toml"), "--out", str(tmp_path / "o")],
+                    "no such design file")
+    _one_line_error(capsys, ["sweep", str(path), "--out", str(tmp_path / "o"), "--chunk", "0"],
+                    "--chunk must be >= 1")
+
+
+# --- the engine, in process --------------------------------------------------------------
+
+def _csv_rows(path):
+    return Path(path).read_text().splitlines()
+
+
+@pytest.fixture(scope="module")
+def full_run(tmp_path_factory):
+    """One uninterrupted in-process sweep (5 sets, chunk 2: 3 chunks, the last padded)."""
+    from sweeps import batch
+    d = tmp_path_factory.mktemp("sweep")
+    (d / "d.toml").write_text(DESIGN)
+    before = batch.TRACES["count"]
+    assert main(["sweep", str(d / "d.toml"), "--out", str(d / "full")] + FLAGS) == 0
+    return d, batch.TRACES["count"] - before
+
+
+def test_chunks_one_program_padding_and_stats(full_run):
+    import jax.numpy as jnp
+    from sweeps import batch
+    from sweeps.mission import build
+    import uvms_jax
+    d, traces = full_run
+    assert traces == 1                               # 3 chunks, one trace / compile
+    lines = _csv_rows(d / "full" / "results.csv")
+    assert len(lines) == 6 and lines[0].startswith("K_s,J1_mean,")
+    assert lines[0].split(",")[-5:] == ["diverged", "margin_1", "margin_2", "margin_3", "r_star"]
+    assert (d / "full" / "scatter_loss.png").exists() and (d / "full" / "manifest.json").exists()
+    # the same compiled program from row 1 on: chunks [1,2], [3,4] (no padding) give the same
+    # rows as [0,1], [2,3], [4,pad] did -> padding and chunk position do not change a row
+    m = build(uvms_jax.load_preset(uvms_jax.DEFAULT_PRESET), "S2", "proposed", None, 0.1, jnp.float32)
+    table = np.array([[500.0], [1000.0], [2000.0], [4000.0], [8000.0]])
+    before = batch.TRACES["count"]
+    rows = [r for _, rs in batch.evaluate(m, table, ["K_s"], 2, 2, start=1) for r in rs]
+    assert batch.TRACES["count"] == before
+    cols = lines[0].split(",")
+    full = [dict(zip(cols, map(float, l.split(",")))) for l in lines[2:]]
+    for a, b in zip(rows, full):
+        for c in cols:
+            np.testing.assert_allclose(a[c], b[c], rtol=1e-6, err_msg=c)
+    assert all(r["diverged"] == 0 and r["margin_1"] == r["K_s"] for r in rows)
+
+
+def test_stats_skip_diverged_seeds():
+    from sweeps.batch import stats
+    J = np.arange(2 * 3 * 8, dtype=float).reshape(2, 3, 8)
+    div = np.array([[False, True, False], [True, True, True]])
+    s = stats(J, div)
+    np.testing.assert_allclose(s["J1_mean"][0], (J[0, 0, 0] + J[0, 2, 0]) / 2)
+    np.testing.assert_allclose(s["J1_worst"][0], J[0, 2, 0])
+    assert list(s["diverged"]) == [1, 3] and np.isnan(s["loss_mean"][1]) and np.isnan(s["J8_std"][1])
+
+
+def test_resume_after_truncation(full_run, capsys):
+    d, _ = full_run
+    ref = _csv_rows(d / "full" / "results.csv")
+    out = d / "cut"
+    argv = ["sweep", str(d / "d.toml"), "--out", str(out)] + FLAGS
+    assert main(argv) == 0
+    assert _csv_rows(out / "results.csv") == ref      # same process, same program: exact
+    # interruption after the first chunk, with half a line of the second one written
+    (out / "results.csv").write_text("\n".join(ref[:3]) + "\n" + ref[3][:20])
+    assert main(argv) == 0
+    assert _csv_rows(out / "results.csv") == ref
+    # a different design in the same directory -> exit 2, nothing overwritten
+    (d / "other.toml").write_text(DESIGN.replace("8000", "9000"))
+    _one_line_error(capsys, ["sweep", str(d / "other.toml"), "--out", str(out)] + FLAGS, "new --out")
+    assert _csv_rows(out / "results.csv") == ref
+
+
+# --- subprocesses: kill -9 and resume; 2 host devices vs 1 -------------------------------
+
+def _env(tmp, devices, throttle=0.0):
+    env = dict(os.environ)
+    env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={devices}"
+    env["JAX_COMPILATION_CACHE_DIR"] = str(tmp / "jax_cache")
+    env["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
+    env["JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES"] = "0"
+    env["UVMS_SWEEP_THROTTLE_S"] = str(throttle)
+    env["PYTHONPATH"] = str(ROOT)
+    return env
+
+
+def _cmd(design, out):
+    return [sys.executable, "-m", "sweeps.cli", "sweep", str(design), "--out", str(out)] + FLAGS
+
+
+def test_kill_resume_and_sharded(full_run, tmp_path):
+    """Subprocesses on the device count the in-process run did NOT use (1 vs 2): the same
+    rows (rtol 1e-6) as in process; then kill -9 after the first chunk, rerun, and the
+    file equals the uninterrupted subprocess run's exactly (persistent compilation cache)."""
+    import jax
+    d, _ = full_run
+    ref_in = _csv_rows(d / "full" / "results.csv")
+    devices = 1 if jax.device_count() >= 2 else 2
+    design = tmp_path / "d.toml"
+    design.write_text(DESIGN)
+    ref, killed = tmp_path / "ref", tmp_path / "killed"
+    subprocess.run(_cmd(design, ref), env=_env(tmp_path, devices), check=True, timeout=300)
+    a = _csv_rows(ref / "results.csv")
+    assert len(a) == len(ref_in) == 6 and a[0] == ref_in[0]
+    np.testing.assert_allclose(np.array([l.split(",") for l in a[1:]], float),
+                               np.array([l.split(",") for l in ref_in[1:]], float), rtol=1e-6)
+    # kill -9 after the first chunk reached results.csv (chunks slowed to 1.5 s each)
+    p = subprocess.Popen(_cmd(design, killed), env=_env(tmp_path, devices, throttle=1.5))
+    try:
+        t0 = time.time()
+        while time.time() - t0 < 240:
+            f = killed / "results.csv"
+            if f.exists() and len(f.read_text().splitlines()) >= 3:
+                break
+            assert p.poll() is None, "finished before it could be killed"
+            time.sleep(0.05)
+        os.kill(p.pid, signal.SIGKILL)
+    finally:
+        p.wait(timeout=30)
+    assert p.returncode == -signal.SIGKILL
+    assert 3 <= len(_csv_rows(killed / "results.csv")) < 6
+    subprocess.run(_cmd(design, killed), env=_env(tmp_path, devices), check=True, timeout=300)
+    assert _csv_rows(killed / "results.csv") == a
+
+
+def test_heat_map_of_two_grid_parameters(tmp_path):
+    from sweeps.sweep import figure
+    d = parse_text("[sweep]\n[sweep.gains.K_s]\nmin = 1\nmax = 100\nn = 3\nscale = 'log'\n"
+                   "[sweep.gains.beta]\nvalues = [0, 0.1]\n")
+    lines = ["K_s,beta,loss_mean"] + [f"{a},{b},{a * (1 + b)}" for a, b in d.table]
+    (tmp_path / "results.csv").write_text("\n".join(lines) + "\n")
+    assert figure(tmp_path, d) == "heatmap_loss.png" and (tmp_path / "heatmap_loss.png").stat().st_size > 0
