@@ -12,6 +12,9 @@
     [sweep.gains."K_d[2]"]     # one diagonal entry (0-based)
     min = 1.0
     max = 10.0
+    [sweep.disturbance]        # spreads of the seeded disturbance model (DisturbanceSpec fields);
+    current_scale = 0.2        # absent: the paper's deterministic case, every seed identical
+    noise_pos = 0.005
 
 `parse(path)` / `parse_text(text)` -> Design with `table` (N, P) float64 and `columns` (P names as
 written). Grid: Cartesian product (first parameter slowest). random / lhs: `samples`
@@ -34,7 +37,7 @@ import numpy as np
 from .cli import UsageError
 
 METHODS = ("grid", "random", "lhs")
-SWEEP_KEYS = ("scenario", "controller", "seeds", "method", "samples", "seed", "gains")
+SWEEP_KEYS = ("scenario", "controller", "seeds", "method", "samples", "seed", "gains", "disturbance")
 PARAM_KEYS = ("values", "min", "max", "n", "scale")
 SCALES = ("linear", "log")
 _NAME = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)(?:\[(\d+)\])?$")
@@ -62,6 +65,7 @@ class Design:
     seed: int
     params: list
     table: np.ndarray    # (N, P)
+    disturbance: dict = dataclasses.field(default_factory=dict)   # DisturbanceSpec spreads
 
     @property
     def columns(self):
@@ -74,6 +78,7 @@ class Design:
                 "gains": {p.column: {"gain": p.gain, "index": p.index, "scale": p.scale,
                                      "values": p.values, "min": p.lo, "max": p.hi, "n": p.n}
                           for p in self.params},
+                "disturbance": dict(self.disturbance),
                 "sets": int(self.table.shape[0]),
                 "table": [[float(x) for x in row] for row in self.table]}
 
@@ -238,4 +243,19 @@ def parse_text(text: str, where: str = "design") -> Design:
     params = [_param(name, body, shapes, method, f"{where}: [sweep.gains.{name}]")
               for name, body in gains.items()]
     table = sample(params, method, samples, seed)
-    return Design(scenario, controller, seeds, method, samples, seed, params, table)
+    return Design(scenario, controller, seeds, method, samples, seed, params, table,
+                  _disturbance(sw.get("disturbance", {}), f"{where}: [sweep.disturbance]"))
+
+
+def _disturbance(body, where) -> dict:
+    """Validated DisturbanceSpec spreads {field: float >= 0}."""
+    from uvms_jax.scenarios import DisturbanceSpec
+    if not isinstance(body, dict):
+        raise UsageError(f"{where}: expected a table")
+    fields = [f.name for f in dataclasses.fields(DisturbanceSpec)]
+    out = {}
+    for k, v in body.items():
+        if k not in fields:
+            raise UsageError(f"{where}.{k}: unknown field (expected {', '.join(fields)})")
+        out[k] = _num(v, f"{where}.{k}")                # finite and >= 0
+    return out

@@ -123,8 +123,10 @@ def run(args) -> int:
     t0 = time.perf_counter()
     missions_done = 0
     with open(results, "a") as f:
+        from uvms_jax.scenarios import DisturbanceSpec
+        spec = DisturbanceSpec(**design.disturbance) if design.disturbance else None
         for i, (lo, rows) in enumerate(batch.evaluate(mission, design.table, design.columns, seeds,
-                                                      chunk, seed0=design.seed, start=done)):
+                                                      chunk, spec=spec, seed0=design.seed, start=done)):
             buf = io.StringIO()
             for r in rows:
                 buf.write(",".join(_fmt(r[c]) for c in header) + "\n")

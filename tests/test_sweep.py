@@ -250,3 +250,22 @@ def test_heat_map_of_two_grid_parameters(tmp_path):
     lines = ["K_s,beta,loss_mean"] + [f"{a},{b},{a * (1 + b)}" for a, b in d.table]
     (tmp_path / "results.csv").write_text("\n".join(lines) + "\n")
     assert figure(tmp_path, d) == "heatmap_loss.png" and (tmp_path / "heatmap_loss.png").stat().st_size > 0
+
+
+def test_disturbance_table_makes_seeds_differ(tmp_path, capsys):
+    """With [sweep.disturbance] spreads the seeds are different draws (std > 0); without it the
+    seeds are the paper's deterministic case (std = 0, see full_run). Same compiled program:
+    the spreads are traced values."""
+    text = DESIGN.replace("values = [500, 1000, 2000, 4000, 8000]", "values = [1000, 2000]") + \
+        "[sweep.disturbance]\ncurrent_scale = 0.3\nnoise_pos = 0.01\n"
+    (tmp_path / "d.toml").write_text(text)
+    assert main(["sweep", str(tmp_path / "d.toml"), "--out", str(tmp_path / "o")] + FLAGS) == 0
+    lines = _csv_rows(tmp_path / "o" / "results.csv")
+    header = lines[0].split(",")
+    rows = [dict(zip(header, l.split(","))) for l in lines[1:]]
+    assert len(rows) == 2 and all(float(r["J1_std"]) > 0 for r in rows)
+    bad = tmp_path / "bad.toml"
+    bad.write_text(DESIGN + "[sweep.disturbance]\nnoise_xyz = 0.1\n")
+    _one_line_error(capsys, ["sweep", str(bad), "--out", str(tmp_path / "b")] + FLAGS, "noise_xyz: unknown field")
+    bad.write_text(DESIGN + "[sweep.disturbance]\nnoise_pos = -0.1\n")
+    _one_line_error(capsys, ["sweep", str(bad), "--out", str(tmp_path / "b")] + FLAGS, "noise_pos")
