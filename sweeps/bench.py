@@ -105,9 +105,41 @@ def measure_baseline(model, steps, repeats=3):
     return steps / statistics.median(times), agreement
 
 
+def measure_closed_loop(model, sets, seeds, duration, single, dtype=np.float32):
+    """Closed-loop S2 missions with the proposed controller: `sets` gain sets (K_s spread
+    over 1000..4000) x `seeds` through the batch engine of `uvms sweep`, start-up and
+    compilation included, against `single` of the same missions run one by one through
+    the single-run path (`uvms simulate`'s jitted runner; compile excluded, extrapolated
+    per mission). Returns a dict of the figures."""
+    import jax
+    from . import batch
+    from .mission import build, run as run_mission, runner
+    t0 = time.perf_counter()
+    m = build(model, "S2", "proposed", None, duration, dtype)
+    table = np.linspace(1000.0, 4000.0, sets)[:, None]
+    for _ in batch.evaluate(m, table, ["K_s"], seeds, min(sets, 256)):
+        pass
+    wall = time.perf_counter() - t0
+    steps = int(m.scenario.steps)
+    fn = runner(m, record=False)
+    jax.block_until_ready(run_mission(m, record=False, fn=fn)[0])        # compile
+    import dataclasses
+    import jax.numpy as jnp
+    t1 = time.perf_counter()
+    for k in table[:single, 0]:
+        g = dataclasses.replace(m.gains, vehicle=dataclasses.replace(m.gains.vehicle, K_s=jnp.full(6, k, dtype)))
+        jax.block_until_ready(fn(g, m.scenario, m.model, m.nominal, m.q0, m.planner_params, None)[0])
+    per_mission = (time.perf_counter() - t1) / single
+    batch_sps = sets * seeds * steps / wall
+    single_sps = steps / per_mission
+    return {"sets": sets, "seeds": seeds, "duration": duration, "wall_s": wall, "steps_per_s": batch_sps,
+            "single_steps_per_s": single_sps, "ratio": batch_sps / single_sps,
+            "single_estimated_wall_s": per_mission * sets * seeds}
+
+
 def run(args) -> int:
     import jax
-    batches = _ints(args.batches, "--batches")
+    batches = _ints(args.batches, "--batches") if args.batches else []
     dtypes = [d.strip() for d in args.dtypes.split(",") if d.strip()]
     for d in dtypes:
         if d not in ("float32", "float64"):
@@ -149,6 +181,19 @@ def run(args) -> int:
             say(f"  {d} batch {b:6d}: {sps:10.4g} steps/s   compile {cs:5.1f} s"
                 + (f"   x{sps / baseline['steps_per_s']:.0f} baseline" if baseline else "")
                 + ("" if finite else "   NON-FINITE"))
+    if args.closed_loop:
+        if min(args.cl_sets, args.cl_seeds, args.cl_single) < 1 or not args.cl_duration > 0:
+            raise UsageError("--cl-sets, --cl-seeds, --cl-single must be >= 1 and --cl-duration > 0")
+        cl = measure_closed_loop(model, args.cl_sets, args.cl_seeds, args.cl_duration, args.cl_single)
+        results.append({"what": "closed_loop", "dtype": "float32", "batch": cl["sets"] * cl["seeds"],
+                        "steps_per_s": cl["steps_per_s"], "compile_s": None, **cl})
+        write_json(out / "bench.json", {"device": device(), "dtype": ",".join(dtypes), "model": model.name,
+                                        "integrator": args.integrator, "substeps": args.substeps,
+                                        "results": results, "baseline": baseline})
+        say(f"  closed loop S2/proposed {cl['sets']} sets x {cl['seeds']} seeds x {cl['duration']} s: "
+            f"{cl['wall_s']:.1f} s wall incl. start-up and compile, {cl['steps_per_s']:.3g} steps/s; "
+            f"one by one {cl['single_steps_per_s']:.3g} steps/s (would take {cl['single_estimated_wall_s']:.0f} s); "
+            f"ratio x{cl['ratio']:.0f}")
     write_manifest(out, args)
     say(f"wrote {out}/bench.json")
     return 0
