@@ -146,9 +146,11 @@ def run(args) -> int:
                 time.sleep(throttle)
     t_run = time.perf_counter() - t0
     fig = figure(out, design)
+    extra = figures_extra(out, design)
     manifest["timings"] = {"first_chunk_s": t_first, "run_s": t_run,
                            "total_s": time.perf_counter() - t_start}
     manifest["figure"] = fig
+    manifest["figures"] = [fig] + extra
     manifest["complete"] = True
     write_json(man_path, manifest)
     if not quiet:
@@ -214,3 +216,63 @@ def figure(out: Path, design) -> str | None:
     fig.savefig(out / name, dpi=100)
     plt.close(fig)
     return name
+
+
+BEST_K = 10
+
+
+def figures_extra(out: Path, design) -> list:
+    """Parallel coordinates of the swept parameters coloured by loss (log axes where the
+    scale is log; the best BEST_K sets drawn on top), and a bar chart of the best sets'
+    J1..J6 means. Returns the file names written."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    res = read_results(out / "results.csv")
+    p = design.params
+    loss = res["loss_mean"]
+    ok = np.isfinite(loss)
+    if not np.any(ok):
+        return []
+    names = []
+    order = np.argsort(np.where(ok, loss, np.inf))
+    best = order[:min(BEST_K, int(ok.sum()))]
+    cols = [q.column for q in p] + ["loss_mean"]
+    data = np.stack([res[c] for c in cols], axis=1)
+    logs = [q.scale == "log" for q in p] + [False]
+    norm = np.empty_like(data)
+    for j, lg in enumerate(logs):
+        x = np.log10(np.maximum(data[:, j], 1e-300)) if lg else data[:, j]
+        lo, hi = np.nanmin(x[ok]), np.nanmax(x[ok])
+        norm[:, j] = (x - lo) / (hi - lo) if hi > lo else 0.5
+    fig, ax = plt.subplots(figsize=(max(5, 1.6 * len(cols)), 4))
+    cmap = plt.get_cmap("viridis_r")
+    lmin, lmax = np.nanmin(loss[ok]), np.nanmax(loss[ok])
+    for i in order[::-1]:
+        if ok[i]:
+            c = cmap((loss[i] - lmin) / (lmax - lmin) if lmax > lmin else 0.0)
+            ax.plot(range(len(cols)), norm[i], color=c, lw=2.0 if i in best else 0.6, alpha=1.0 if i in best else 0.4)
+    ax.set_xticks(range(len(cols)))
+    ax.set_xticklabels([c + (" (log)" if lg else "") for c, lg in zip(cols, logs)])
+    ax.set_ylabel("normalised value")
+    ax.set_title(f"parallel coordinates ({len(best)} best in bold)")
+    fig.tight_layout()
+    fig.savefig(out / "parallel_coordinates.png", dpi=100)
+    plt.close(fig)
+    names.append("parallel_coordinates.png")
+
+    fig, ax = plt.subplots(figsize=(8, 4))
+    width = 0.8 / len(best)
+    for k, i in enumerate(best):
+        label = ", ".join(f"{q.column}={res[q.column][i]:.4g}" for q in p)
+        ax.bar(np.arange(6) + k * width, [res[f"J{j}_mean"][i] for j in range(1, 7)], width, label=label)
+    ax.set_xticks(np.arange(6) + 0.4 - width / 2)
+    ax.set_xticklabels([f"J{j}" for j in range(1, 7)])
+    ax.set_yscale("log")
+    ax.legend(fontsize=6)
+    ax.set_title(f"best {len(best)} sets by loss_mean: J1..J6 (mean over seeds)")
+    fig.tight_layout()
+    fig.savefig(out / "best_sets.png", dpi=100)
+    plt.close(fig)
+    names.append("best_sets.png")
+    return names

@@ -252,6 +252,18 @@ def test_heat_map_of_two_grid_parameters(tmp_path):
     assert figure(tmp_path, d) == "heatmap_loss.png" and (tmp_path / "heatmap_loss.png").stat().st_size > 0
 
 
+def test_parallel_coordinates_and_best_sets(tmp_path):
+    from sweeps.sweep import figures_extra
+    d = parse_text("[sweep]\n[sweep.gains.K_s]\nmin = 1\nmax = 100\nn = 3\nscale = 'log'\n"
+                   "[sweep.gains.beta]\nvalues = [0, 0.1]\n")
+    js = ",".join(f"J{j}_mean" for j in range(1, 7))
+    lines = [f"K_s,beta,loss_mean,{js}"] + [f"{a},{b},{a * (1 + b)}," + ",".join(str(a * j) for j in range(1, 7))
+                                            for a, b in d.table]
+    (tmp_path / "results.csv").write_text("\n".join(lines) + "\n")
+    assert figures_extra(tmp_path, d) == ["parallel_coordinates.png", "best_sets.png"]
+    assert (tmp_path / "parallel_coordinates.png").stat().st_size > 5000 and (tmp_path / "best_sets.png").stat().st_size > 5000
+
+
 def test_disturbance_table_makes_seeds_differ(tmp_path, capsys):
     """With [sweep.disturbance] spreads the seeds are different draws (std > 0); without it the
     seeds are the paper's deterministic case (std = 0, see full_run). Same compiled program:
