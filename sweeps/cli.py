@@ -133,6 +133,7 @@ def build_parser() -> argparse.ArgumentParser:
     mc.add_argument("--uncertainty", default=None, metavar="FILE", help="uncertainty spec TOML")
     mc.add_argument("--samples", type=int, default=None, help="number of samples (default: the spec's, or 64)")
     mc.add_argument("--seed", type=int, default=None, help="seed of the draws (default: the spec's, or 0)")
+    mc.add_argument("--chunk", type=int, default=64, help="samples per compiled batch and per flush (default 64)")
 
     e = sub.add_parser("export-urdf", help="write the model as URDF (with hydrodynamic parameters)",
                        description="Write a URDF of the model that round-trips through `--model FILE.urdf` "

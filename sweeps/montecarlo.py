@@ -22,8 +22,10 @@ normal(mean, std), lognormal(mean, sigma) (of the log), fixed(value). Without a 
 DEFAULT below is used. All controllers see the same draws.
 
 Writes samples.csv (one row per sample and controller: the drawn values and J1..J8,
-loss, diverged, failed), summary.json (the contract layout for the first controller,
-and `by_controller` for all) and boxplots.png.
+loss, diverged, failed), appended and flushed per chunk of --chunk samples so a rerun
+of the same command resumes; summary.json (the contract layout for the first
+controller, and `by_controller` for all; diverged samples are counted, never averaged)
+and boxplots.png.
 """
 
 from __future__ import annotations
@@ -39,7 +41,7 @@ from .cli import UsageError, resolve_model
 from .output import out_dir, write_json, write_manifest
 
 MODEL_KEYS = ("mass_scale", "added_mass_scale", "damping_scale", "com_shift", "cob_shift", "payload")
-DIST_KEYS = ("current_scale", "current_phase", "gm_sigma", "noise_pos", "noise_att", "noise_lin_vel",
+DIST_KEYS = ("current_scale", "current_phase", "current_yaw", "gm_sigma", "noise_pos", "noise_att", "noise_lin_vel",
              "noise_ang_vel", "noise_q", "noise_qd", "init_pos", "init_att")
 
 DEFAULT = {
@@ -50,6 +52,7 @@ DEFAULT = {
     "payload": {"dist": "uniform", "low": 0.0, "high": 20.0},
     "current_scale": {"value": 0.2},
     "current_phase": {"value": 0.5},
+    "current_yaw": {"value": 0.3},
     "noise_pos": {"value": 0.005},
     "noise_att": {"value": 0.002},
     "init_pos": {"value": 0.1},
@@ -201,6 +204,8 @@ def run(args) -> int:
         if c not in CONTROLLERS:
             raise UsageError(f"--controllers: unknown controller {c!r} (choose from {', '.join(CONTROLLERS)})")
     seed = args.seed if args.seed is not None else int(mc.get("seed", 0))
+    if args.chunk < 1:
+        raise UsageError(f"--chunk must be >= 1, got {args.chunk}")
     dtype = jnp.float64 if args.x64 else jnp.float32
     base = resolve_model(args)
     out = out_dir(args, "runs/montecarlo")
@@ -210,44 +215,113 @@ def run(args) -> int:
     values = draw_model_values(unc, samples, rng)
     spec = scenarios.DisturbanceSpec(**{k: unc[k][1]["value"] for k in DIST_KEYS if k in unc})
     keys = jax.random.split(jax.random.PRNGKey(seed), samples)
-    vals_j = {k: jnp.asarray(v, dtype) for k, v in values.items()}
-    rows, by_ctrl = [], {}
-    for c in ctrls:
-        m = build(base, args.scenario, c, args.gains, args.duration, dtype)
-        dists = jax.vmap(lambda k: scenarios.draw(m.scenario, k, spec))(keys)
-
-        def one(v, d, m=m):
-            model = perturb(m.model, v)
-            J, carry, _ = simulate(model, m.controller, m.gains, m.nominal, m.scenario, d, q0=m.q0,
-                                   planner=m.planner, planner_params=m.planner_params)
-            return J, carry.diverged
-        J, div = jax.jit(jax.vmap(one))(vals_j, dists)
-        J, div = np.asarray(J, float), np.asarray(div, bool)
-        summary, failed, loss = summarise(J, div, failure)
-        by_ctrl[c] = summary
-        for i in range(samples):
-            rows.append([i, c] + [values[k][i] for k in values] + list(J[i]) + [loss[i], bool(div[i]), bool(failed[i])])
-        say(f"  {c}: failure rate {summary['failure_rate']:.3f}, diverged {summary['diverged']}/{samples}, "
-            f"loss q50 {summary['loss']['q50']}, J7 q95 {summary['J7']['q95']}")
     header = ["sample", "controller"] + list(values) + J_NAMES + ["loss", "diverged", "failed"]
-    text = [",".join(header)] + [",".join(f"{x:.6g}" if isinstance(x, float) else str(x).lower() if isinstance(x, bool)
-                                          else str(x) for x in r) for r in rows]
-    (out / "samples.csv").write_text("\n".join(text) + "\n")
+    resolved = {"scenario": args.scenario, "controllers": ctrls, "gains": args.gains, "duration": args.duration,
+                "samples": samples, "seed": seed, "model": base.name, "x64": bool(args.x64),
+                "failure": failure, "uncertainty": {k: [v[0], v[1]] for k, v in unc.items()}}
+    csv_path, man_path = out / "samples.csv", out / "manifest.json"
+    done = _resume(csv_path, man_path, resolved, header)
+    write_manifest(out, args, {"resolved": resolved, "chunk": args.chunk, "complete": False})
+    if done == 0:
+        _append(csv_path, [",".join(header)])
+    chunk = min(args.chunk, samples)
+    row = 0
+    for c in ctrls:
+        if row + samples <= done:            # this controller is already complete
+            row += samples
+            continue
+        m = build(base, args.scenario, c, args.gains, args.duration, dtype)
+
+        def one(v, k, m=m):
+            d = scenarios.draw(m.scenario, k, spec)
+            J, carry, _ = simulate(perturb(m.model, v), m.controller, m.gains, m.nominal, m.scenario, d,
+                                   q0=m.q0, planner=m.planner, planner_params=m.planner_params)
+            return J, carry.diverged
+        prog = jax.jit(jax.vmap(one))
+        for lo in range(0, samples, chunk):
+            hi = min(lo + chunk, samples)
+            if row + hi <= done:
+                continue
+            idx = np.minimum(np.arange(lo, lo + chunk), samples - 1)   # pad to one program size
+            J, div = prog({k: jnp.asarray(v[idx], dtype) for k, v in values.items()}, keys[idx])
+            J, div = np.asarray(J, float)[: hi - lo], np.asarray(div, bool)[: hi - lo]
+            _, failed, loss = summarise(J, div, failure)
+            lines = [",".join(_cell(x) for x in [i, c] + [values[k][i] for k in values] + list(J[i - lo])
+                              + [float(loss[i - lo]), bool(div[i - lo]), bool(failed[i - lo])])
+                     for i in range(lo, hi) if row + i >= done]
+            _append(csv_path, lines)
+            say(f"  {c}: samples {hi}/{samples}")
+        row += samples
+    rows = _read(csv_path)
+    by_ctrl = {}
+    for c in ctrls:
+        sel = [r for r in rows if r["controller"] == c]
+        J = np.array([[float(r[n]) for n in J_NAMES] for r in sel])
+        div = np.array([r["diverged"] == "true" for r in sel])
+        by_ctrl[c], _, _ = summarise(J, div, failure)
+        s_ = by_ctrl[c]
+        say(f"  {c}: failure rate {s_['failure_rate']:.3f}, diverged {s_['diverged']}/{samples}, "
+            f"loss q50 {s_['loss']['q50']}, J7 q95 {s_['J7']['q95']}")
     write_json(out / "summary.json", {**by_ctrl[ctrls[0]], "controller": ctrls[0], "by_controller": by_ctrl})
-    write_manifest(out, args, {"samples": samples, "seed": seed, "uncertainty": {k: list(v) for k, v in unc.items()}})
-    _boxplots(out, rows, header, ctrls)
+    write_manifest(out, args, {"resolved": resolved, "chunk": args.chunk, "complete": True})
+    _boxplots(out, rows, ctrls)
     say(f"wrote {out}/samples.csv, summary.json, boxplots.png")
     return 0
 
 
-def _boxplots(out, rows, header, ctrls):
+def _cell(x):
+    if isinstance(x, bool):
+        return str(x).lower()
+    if isinstance(x, (float, np.floating)):
+        return repr(float(x))
+    return str(x)
+
+
+def _append(path, lines):
+    """Append whole lines and flush them to disk (a kill loses at most the chunk in flight)."""
+    import os
+    if not lines:
+        return
+    with open(path, "a") as f:
+        f.write("\n".join(lines) + "\n")
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def _read(path):
+    import csv
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def _resume(csv_path, man_path, resolved, header) -> int:
+    """Rows already written by an identical earlier run (0: start afresh). A different run
+    in the same directory is an error, so nothing partial is trusted."""
+    import json
+    if not csv_path.exists():
+        return 0
+    try:
+        old = json.loads(man_path.read_text()).get("resolved")
+    except (FileNotFoundError, ValueError):
+        old = None
+    if old != json.loads(json.dumps(resolved)):
+        raise UsageError(f"{csv_path.parent}: holds a different Monte Carlo run; use a new --out")
+    text = csv_path.read_text()
+    lines = text.split("\n")
+    complete = lines[:-1]      # the text after the last newline is empty or a half-written line
+    if not complete or complete[0] != ",".join(header):
+        raise UsageError(f"{csv_path}: unexpected header; use a new --out")
+    csv_path.write_text("\n".join(complete) + "\n")
+    return len(complete) - 1
+
+
+def _boxplots(out, rows, ctrls):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, axes = plt.subplots(1, 4, figsize=(13, 3.5))
     for ax, name in zip(axes, ["loss", "J3", "J7", "J8"]):
-        j = header.index(name)
-        data = [[r[j] for r in rows if r[1] == c and not r[-2]] for c in ctrls]
+        data = [[float(r[name]) for r in rows if r["controller"] == c and r["diverged"] != "true"] for c in ctrls]
         ax.boxplot(data, tick_labels=ctrls)
         ax.set_title(name)
         ax.grid(alpha=0.3)

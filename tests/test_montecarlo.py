@@ -71,3 +71,34 @@ def test_bad_uncertainty_exits_2(capsys, tmp_path, toml, needle):
 def test_zero_samples_exits_2(capsys):
     rc, _, err = run(capsys, "montecarlo", "--samples", "0")
     assert rc == 2 and "--samples must be a positive integer" in err
+
+
+def test_current_yaw_turns_the_current_about_the_vertical():
+    import jax
+    from uvms_jax import scenarios
+    scn = scenarios.make("S2")
+    d0 = scenarios.draw(scn, jax.random.PRNGKey(0))
+    d1 = scenarios.draw(scn, jax.random.PRNGKey(0), scenarios.DisturbanceSpec(current_yaw=0.5))
+    v0 = np.asarray(scenarios.current(scn, 3.0, d0).velocity)
+    v1 = np.asarray(scenarios.current(scn, 3.0, d1).velocity)
+    yaw = float(d1.current_yaw)
+    assert abs(yaw) > 1e-3
+    c, s = np.cos(yaw), np.sin(yaw)
+    np.testing.assert_allclose(v1, [c * v0[0] - s * v0[1], s * v0[0] + c * v0[1], v0[2]], rtol=1e-12, atol=1e-15)
+
+
+def test_montecarlo_resumes_after_interruption(capsys, tmp_path):
+    argv = ["montecarlo", "--scenario", "S1", "--samples", "5", "--chunk", "2", "--duration", "0.1", "--quiet"]
+    assert run(capsys, *argv, "--out", str(tmp_path / "full"))[0] == 0
+    full = (tmp_path / "full" / "samples.csv").read_text()
+    assert len(full.splitlines()) == 6
+    # an interrupted run: the first chunk written, the second half-written
+    part = tmp_path / "part"
+    assert run(capsys, *argv, "--out", str(part))[0] == 0
+    lines = full.splitlines(keepends=True)
+    (part / "samples.csv").write_text("".join(lines[:3]) + lines[3][:10])
+    assert run(capsys, *argv, "--out", str(part))[0] == 0
+    assert (part / "samples.csv").read_text() == full
+    # a different run into the same directory is refused
+    rc, _, err = run(capsys, *argv[:-1], "--seed", "9", "--quiet", "--out", str(part))
+    assert rc == 2 and "different Monte Carlo run" in err

@@ -273,6 +273,7 @@ class DisturbanceSpec:
       (each sample per control period) on p [m], attitude [rad, body rotation vector],
       ν_1 [m/s], ν_2 [rad/s], q, q̇
     init_pos, init_att: σ of the initial-pose perturbation [m], [rad, Euler angles]
+    current_yaw: σ of a rotation of the current (periodic part and bias) about the vertical [rad]
     """
     current_scale: jax.Array = 0.0
     current_phase: jax.Array = 0.0
@@ -286,6 +287,7 @@ class DisturbanceSpec:
     noise_qd: jax.Array = 0.0
     init_pos: jax.Array = 0.0
     init_att: jax.Array = 0.0
+    current_yaw: jax.Array = 0.0
 
 
 @_pytree
@@ -293,7 +295,8 @@ class Disturbance:
     """One drawn realisation (see `DisturbanceSpec`): current_scale (), current_phase (3,),
     gm_tau (), gm_sigma (3,), gm_x0 (3,) initial Gauss–Markov current, sensor σ noise_p (3,),
     noise_att (3,), noise_nu (6,), noise_q (), noise_qd (), initial-pose offsets init_dp (3,),
-    init_datt (3,), and the PRNG key of the per-step noise."""
+    init_datt (3,), the PRNG key of the per-step noise, and current_yaw () the heading
+    rotation of the current."""
     current_scale: jax.Array
     current_phase: jax.Array
     gm_tau: jax.Array
@@ -307,6 +310,7 @@ class Disturbance:
     init_dp: jax.Array
     init_datt: jax.Array
     key: jax.Array
+    current_yaw: jax.Array
 
 
 def draw(scn: Scenario, key, spec: DisturbanceSpec | None = None) -> Disturbance:
@@ -324,7 +328,9 @@ def draw(scn: Scenario, key, spec: DisturbanceSpec | None = None) -> Disturbance
         noise_p=c(spec.noise_pos), noise_att=c(spec.noise_att),
         noise_nu=jnp.concatenate([c(spec.noise_lin_vel), c(spec.noise_ang_vel)]),
         noise_q=c(spec.noise_q, ()), noise_qd=c(spec.noise_qd, ()),
-        init_dp=c(spec.init_pos) * n3(k[3]), init_datt=c(spec.init_att) * n3(k[4]), key=k[5])
+        init_dp=c(spec.init_pos) * n3(k[3]), init_datt=c(spec.init_att) * n3(k[4]), key=k[5],
+        # a separate stream (fold_in) so that adding this draw left the others unchanged
+        current_yaw=c(spec.current_yaw, ()) * jax.random.normal(jax.random.fold_in(key, 7), (), dt))
 
 
 def current(scn: Scenario, t, dist: Disturbance | None = None, gm=None) -> Current:
@@ -336,6 +342,9 @@ def current(scn: Scenario, t, dist: Disturbance | None = None, gm=None) -> Curre
         amp, phase = dist.current_scale * amp, phase + dist.current_phase
     inf = jnp.asarray(jnp.inf, amp.dtype)
     v, a, _ = _held_sine(scn.cur_bias, amp, scn.cur_freq, phase, t, inf)
+    if dist is not None:      # direction: rotate the current about the vertical by current_yaw
+        R = sp.rot_z(dist.current_yaw)
+        v, a = sp.matvec(R, v), sp.matvec(R, a)
     if gm is not None:
         v, a = v + gm, a - gm / dist.gm_tau
     return Current(velocity=v, acceleration=a)
