@@ -47,9 +47,11 @@ def shard_leading(tree, mesh):
     import jax
     from jax.sharding import NamedSharding, PartitionSpec as P
 
+    from .devices import place
+
     def put(x):
         ok = np.ndim(x) and x.shape[0] % mesh.size == 0
-        return jax.device_put(x, NamedSharding(mesh, P("batch") if ok else P()))
+        return place(x, NamedSharding(mesh, P("batch") if ok else P()))
     return jax.tree_util.tree_map(put, tree)
 
 
@@ -148,7 +150,7 @@ def evaluate(mission, gain_table, columns, seeds: int, chunk: int, spec=None, se
     """Yield (first_row_index, rows) per chunk from row `start` on; rows is a list of dicts
     (swept columns, then `stat_columns`)."""
     import jax
-    from .devices import batch_mesh, replicate
+    from .devices import batch_mesh, fetch, replicate
     table = np.asarray(gain_table, np.float64)
     N = table.shape[0]
     mesh = batch_mesh(chunk)
@@ -162,7 +164,7 @@ def evaluate(mission, gain_table, columns, seeds: int, chunk: int, spec=None, se
         if b < chunk:
             rows = np.concatenate([rows, np.repeat(rows[-1:], chunk - b, axis=0)])
         vehicle = shard_leading(gains_chunk(mission.gains.vehicle, rows, columns), mesh)
-        J, div, marg = jax.device_get(prog(vehicle, *rep))
+        J, div, marg = fetch(prog(vehicle, *rep))
         st = stats(J[:b], div[:b])
         marg = np.asarray(marg[:b], np.float64)
         out = []

@@ -119,6 +119,13 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--chunk", type=int, default=None, help="gain sets per compiled batch (default 256)")
     w.add_argument("--seeds", type=int, default=None, help="seeds per gain set (default: the design's)")
     w.add_argument("--duration", type=float, default=None, help="mission length [s] (default: the scenario's 50 s)")
+    w.add_argument("--distributed", action="store_true",
+                   help="several hosts: call jax.distributed.initialize() first (auto-detected on a "
+                        "cluster, or --coordinator/--num-processes/--process-id); run the same "
+                        "command on every host, process 0 writes --out")
+    w.add_argument("--coordinator", default=None, metavar="HOST:PORT", help="with --distributed")
+    w.add_argument("--num-processes", type=int, default=None, help="with --distributed")
+    w.add_argument("--process-id", type=int, default=None, help="with --distributed")
 
     mc = sub.add_parser("montecarlo", help="one gain set under sampled uncertainty: samples.csv, summary.json",
                         description="Stress the controllers' gains (the paper's, or --gains FILE) under "
@@ -172,6 +179,12 @@ def main(argv=None) -> int:
         if args.command is None:
             parser.print_help()
             return 0
+        if getattr(args, "distributed", False):
+            given = [args.coordinator, args.num_processes, args.process_id]
+            if any(g is not None for g in given) and not all(g is not None for g in given):
+                raise UsageError("--distributed needs all of --coordinator, --num-processes, --process-id, or none")
+            from .devices import initialize_distributed
+            initialize_distributed(args.coordinator, args.num_processes, args.process_id)
         if args.x64:
             import jax
             jax.config.update("jax_enable_x64", True)

@@ -45,6 +45,39 @@ def shard_trailing(tree, mesh):
 
 
 def replicate(tree, mesh):
-    import jax
     from jax.sharding import NamedSharding, PartitionSpec as P
-    return jax.device_put(tree, NamedSharding(mesh, P()))
+    import jax
+    return jax.tree_util.tree_map(lambda x: place(x, NamedSharding(mesh, P())), tree)
+
+
+# --- several hosts (jax.distributed) ------------------------------------------------------
+
+def initialize_distributed(coordinator=None, num_processes=None, process_id=None) -> None:
+    """`jax.distributed.initialize` (all three given, or none: the cluster's auto-detection).
+    Every process then runs the same command; the mesh spans all processes' devices."""
+    import jax
+    if coordinator is None:
+        jax.distributed.initialize()
+    else:
+        jax.distributed.initialize(coordinator_address=coordinator, num_processes=num_processes,
+                                   process_id=process_id)
+
+
+def place(x, sharding):
+    """`jax.device_put` in one process; with several, each process holds the same full host
+    value and supplies the shards of its own devices (`make_array_from_callback`)."""
+    import jax
+    import numpy as np
+    if jax.process_count() == 1:
+        return jax.device_put(x, sharding)
+    x = np.asarray(x)
+    return jax.make_array_from_callback(x.shape, sharding, lambda idx: x[idx])
+
+
+def fetch(tree):
+    """Host copies of (possibly multi-process) arrays: every process gets the full values."""
+    import jax
+    if jax.process_count() == 1:
+        return jax.device_get(tree)
+    from jax.experimental import multihost_utils
+    return multihost_utils.process_allgather(tree, tiled=True)

@@ -88,6 +88,10 @@ def run(args) -> int:
     header = design.columns + batch.stat_columns(design.controller)
 
     out = Path(args.out)
+    if jax.process_count() > 1 and jax.process_index() > 0:
+        # several hosts: every process computes every row (fetch gathers them); process 0
+        # owns --out, the others keep the same files in a scratch folder below it
+        out = out / f".process-{jax.process_index()}"
     results, man_path = out / "results.csv", out / "manifest.json"
     done = 0
     if results.exists():

@@ -281,3 +281,34 @@ def test_disturbance_table_makes_seeds_differ(tmp_path, capsys):
     _one_line_error(capsys, ["sweep", str(bad), "--out", str(tmp_path / "b")] + FLAGS, "noise_xyz: unknown field")
     bad.write_text(DESIGN + "[sweep.disturbance]\nnoise_pos = -0.1\n")
     _one_line_error(capsys, ["sweep", str(bad), "--out", str(tmp_path / "b")] + FLAGS, "noise_pos")
+
+
+def test_two_processes_with_jax_distributed(full_run, tmp_path):
+    """The same sweep on 2 processes (jax.distributed over loopback, 1 device each; gloo
+    collectives on CPU) gives the in-process rows; process 0 writes --out, process 1 a
+    scratch copy below it."""
+    import socket
+    d, _ = full_run
+    ref_in = _csv_rows(d / "full" / "results.csv")
+    design = tmp_path / "d.toml"
+    design.write_text(DESIGN)
+    with socket.socket() as s:                       # a free loopback port for the coordinator
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    out = tmp_path / "dist"
+    procs = [subprocess.Popen(_cmd(design, out) + ["--distributed", "--coordinator", f"127.0.0.1:{port}",
+                                                   "--num-processes", "2", "--process-id", str(i)],
+                              env=_env(tmp_path, 1)) for i in range(2)]
+    for p in procs:
+        assert p.wait(timeout=300) == 0
+    for path in (out / "results.csv", out / ".process-1" / "results.csv"):
+        rows = _csv_rows(path)
+        assert len(rows) == len(ref_in) and rows[0] == ref_in[0]
+        np.testing.assert_allclose(np.array([l.split(",") for l in rows[1:]], float),
+                                   np.array([l.split(",") for l in ref_in[1:]], float), rtol=1e-6)
+
+
+def test_distributed_flags_all_or_none(capsys, tmp_path):
+    (tmp_path / "d.toml").write_text(DESIGN)
+    _one_line_error(capsys, ["sweep", str(tmp_path / "d.toml"), "--out", str(tmp_path / "o"), "--distributed",
+                             "--coordinator", "127.0.0.1:1"] + FLAGS, "needs all of --coordinator")
