@@ -190,6 +190,8 @@ def run(args) -> int:
     import jax.numpy as jnp
     from uvms_jax import scenarios
     from uvms_jax.rollout import simulate
+    from .batch import shard_leading
+    from .devices import batch_mesh, fetch
     from .mission import CONTROLLERS, build
     unc, mc = read_spec(args.uncertainty)
     samples = args.samples if args.samples is not None else mc.get("samples", 64)
@@ -225,6 +227,7 @@ def run(args) -> int:
     if done == 0:
         _append(csv_path, [",".join(header)])
     chunk = min(args.chunk, samples)
+    mesh = batch_mesh(chunk)          # the samples of a chunk are sharded over the devices
     row = 0
     for c in ctrls:
         if row + samples <= done:            # this controller is already complete
@@ -243,7 +246,8 @@ def run(args) -> int:
             if row + hi <= done:
                 continue
             idx = np.minimum(np.arange(lo, lo + chunk), samples - 1)   # pad to one program size
-            J, div = prog({k: jnp.asarray(v[idx], dtype) for k, v in values.items()}, keys[idx])
+            vals_c = shard_leading({k: np.asarray(v[idx], jnp.dtype(dtype)) for k, v in values.items()}, mesh)
+            J, div = fetch(prog(vals_c, shard_leading(np.asarray(keys)[idx], mesh)))
             J, div = np.asarray(J, float)[: hi - lo], np.asarray(div, bool)[: hi - lo]
             _, failed, loss = summarise(J, div, failure)
             lines = [",".join(_cell(x) for x in [i, c] + [values[k][i] for k in values] + list(J[i - lo])
