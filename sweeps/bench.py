@@ -9,6 +9,7 @@ same process on the same model (it is checked to agree with the JAX dynamics fir
 
 from __future__ import annotations
 
+import dataclasses
 import statistics
 import time
 
@@ -112,6 +113,7 @@ def measure_closed_loop(model, sets, seeds, duration, single, dtype=np.float32):
     the single-run path (`uvms simulate`'s jitted runner; compile excluded, extrapolated
     per mission). Returns a dict of the figures."""
     import jax
+    import jax.numpy as jnp
     from . import batch
     from .mission import build, run as run_mission, runner
     t0 = time.perf_counter()
@@ -123,8 +125,6 @@ def measure_closed_loop(model, sets, seeds, duration, single, dtype=np.float32):
     steps = int(m.scenario.steps)
     fn = runner(m, record=False)
     jax.block_until_ready(run_mission(m, record=False, fn=fn)[0])        # compile
-    import dataclasses
-    import jax.numpy as jnp
     t1 = time.perf_counter()
     for k in table[:single, 0]:
         g = dataclasses.replace(m.gains, vehicle=dataclasses.replace(m.gains.vehicle, K_s=jnp.full(6, k, dtype)))
@@ -144,10 +144,11 @@ def run(args) -> int:
     for d in dtypes:
         if d not in ("float32", "float64"):
             raise UsageError(f"--dtypes: unknown dtype {d!r} (float32 or float64)")
-    # float64 is needed for the float64 rows and for the baseline agreement check; every array
-    # of the float32 rows is cast explicitly, so they stay float32 (the CLI may do this; the
-    # library never does)
-    jax.config.update("jax_enable_x64", True)
+    # float64 is needed for the float64 rows and for the baseline agreement check (a runtime
+    # choice of this command, never an import side effect; the library never does it); every
+    # array of the float32 rows is cast explicitly, so they stay float32
+    if "float64" in dtypes or args.baseline_steps > 0:
+        jax.config.update("jax_enable_x64", True)
     for flag in ("steps", "repeats", "substeps"):
         if getattr(args, flag) < 1:
             raise UsageError(f"--{flag} must be >= 1")
