@@ -4,6 +4,7 @@
     uvms table         the paper's Table 1: 4 controllers x S1-S3 beside the paper's values
     uvms sweep         gain sets x seeds from a design: results.csv, manifest.json, heat map
     uvms montecarlo    one gain set under sampled uncertainty, controllers on the same draws
+    uvms tune          gradient tuning under the stability condition: gains.toml, history, report
     uvms bench         plant throughput and compile time vs a NumPy + Pinocchio loop
     uvms export-urdf   the model as URDF with hydrodynamic parameters
 
@@ -142,6 +143,9 @@ def build_parser() -> argparse.ArgumentParser:
     mc.add_argument("--seed", type=int, default=None, help="seed of the draws (default: the spec's, or 0)")
     mc.add_argument("--chunk", type=int, default=64, help="samples per compiled batch and per flush (default 64)")
 
+    from .tune import add_parser as add_tune
+    _common(add_tune(sub))
+
     e = sub.add_parser("export-urdf", help="write the model as URDF (with hydrodynamic parameters)",
                        description="Write a URDF of the model that round-trips through `--model FILE.urdf` "
                                    "and loads in rigid-body tools (Pinocchio, ROS). Hydrodynamic parameters "
@@ -200,6 +204,8 @@ def main(argv=None) -> int:
                 from .bench import run
             elif args.command == "sweep":
                 from .sweep import run
+            elif args.command == "tune":
+                from .tune import run
             else:
                 from .export import run
             return run(args) or 0

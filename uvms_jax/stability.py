@@ -20,7 +20,10 @@ V̇ ≤ 0 but nothing makes Θ̃ decay, so the guaranteed radius is the a-priori
 Leading-component layout (trailing batch axes); λ_min of the symmetric 6x6 by an
 unrolled cyclic Jacobi iteration (elementwise over the batch, differentiable).
 `softness` (None: exact) replaces every min by a soft-min −w log Σ exp(−x / w) for
-gradient tuning.
+gradient tuning, of width w = softness (absolute) or, with `relative=True`,
+w = softness · mean_i |x_i| (smooth in x, and the same relative width for K_s ≈ 2000 and
+eigenvalues ≈ 0.5; the soft-min lies below the min by at most w log k); the min inside r*,
+over quantities spanning decades, is then taken on their logarithms.
 """
 
 from __future__ import annotations
@@ -44,14 +47,26 @@ class Margins:
     r_star: object
 
 
-def _min(xs, softness):
-    """min over a list of (*b) arrays; soft-min with width `softness` if given."""
+def _min(xs, softness, relative=False):
+    """min over a list of (*b) arrays; soft-min with width `softness` if given (times the
+    mean |x| with `relative`)."""
     x = jnp.stack(xs)
     if softness is None:
         return jnp.min(x, axis=0)
-    w = softness
+    w = softness * jnp.mean(jnp.sqrt(x * x + 1e-30), axis=0) if relative else softness
     m = jnp.min(x, axis=0)          # shift for stability (gradient flows through the rest)
     return m - w * jnp.log(jnp.sum(jnp.exp(-(x - m) / w), axis=0))
+
+
+def _min_positive(xs, softness, relative=False):
+    """min over positive quantities that may span decades (entries <= 0 count as tiny); with
+    `relative` the soft-min acts on log x (a power mean (Σ x^(−1/s))^(−s), s = softness: at
+    most a factor k^s below the min)."""
+    if softness is None or not relative:
+        return _min(xs, softness)
+    tiny = jnp.finfo(jnp.result_type(xs[0])).tiny
+    logs = jnp.log(jnp.maximum(jnp.stack(xs), tiny))
+    return jnp.exp(_min(list(logs), softness))
 
 
 def _jacobi_sweep(A):
@@ -111,20 +126,22 @@ def observer_matrix(K_d, K_w, M_hat):
     return 0.5 * (DM + sp.transpose(DM))                              # sym(·)
 
 
-def margins(gains, M_hat, eps_theta=DEFAULT_EPS_THETA, softness=None) -> Margins:
+def margins(gains, M_hat, eps_theta=DEFAULT_EPS_THETA, softness=None, relative=False) -> Margins:
     """m_1, m_2, m_3 and r* (paper-method §4) of proposed-controller gains
     (`controllers.proposed.Gains`, diagonals as vectors, optional trailing batch axes) for
-    a nominal mass matrix M̂ (6, 6) and the bound ε_Θ ≥ ‖Θ_g‖²."""
+    a nominal mass matrix M̂ (6, 6) and the bound ε_Θ ≥ ‖Θ_g‖². softness / relative: see
+    the module notes (soft-min for smooth gradients)."""
+    mn = lambda xs: _min(xs, softness, relative)
     K_s, K_ti, beta = gains.K_s, gains.K_theta_inv, jnp.asarray(gains.beta)
-    m_1 = _min(list(K_s), softness)                                   # λ_min(K_s)
-    m_2 = _min(list(eigvalsh_jacobi(observer_matrix(gains.K_d, gains.K_w, M_hat))), softness)
+    m_1 = mn(list(K_s))                                               # λ_min(K_s)
+    m_2 = mn(list(eigvalsh_jacobi(observer_matrix(gains.K_d, gains.K_w, M_hat))))
     K_theta = 1.0 / K_ti                                              # K_Θ = diag(1 / K_Θ⁻¹)
-    lam_min = _min(list(K_theta), softness)                           # λ_min(K_Θ)
-    lam_max = -_min(list(-K_theta), softness)                         # λ_max(K_Θ)
+    lam_min = mn(list(K_theta))                                       # λ_min(K_Θ)
+    lam_max = -mn(list(-K_theta))                                     # λ_max(K_Θ)
     m_3 = 2.0 * beta * lam_min                                        # 2 β λ_min(K_Θ)
     pos = beta > 0
     two_beta = jnp.where(pos, 2.0 * beta, 1.0)
-    d = _min([m_1 / two_beta, m_2 / two_beta, lam_min * jnp.ones_like(m_1 / two_beta)], softness)
+    d = _min_positive([m_1 / two_beta, m_2 / two_beta, lam_min * jnp.ones_like(m_1 / two_beta)], softness, relative)
     d = jnp.where(pos, d, lam_min)                                    # min(m_1, m_2, m_3) / (2β)
     r_star = jnp.sqrt(lam_max * eps_theta / d)                        # r* = sqrt(2βλ_max ε_Θ / min m)
     return Margins(m_1=m_1, m_2=m_2, m_3=m_3, r_star=r_star)

@@ -1,0 +1,355 @@
+"""`uvms tune`: gradient tuning of a controller's gains under the stability condition.
+
+Writes to --out (default runs/tune-S2-proposed):
+
+    gains.toml      the tuned gains ([controller] and [joints] tables; readable by every command)
+    history.csv     one row per optimiser step: loss, tracking, penalty, J1..J8 (smooth, mean over
+                    the tuning seeds and scenarios), margin_1..3, r_star, grad_norm, skipped,
+                    time_s, rollouts, and the parameters
+    report.json     initial vs tuned gains on HELD-OUT seeds (exact metrics): each J, loss,
+                    diverged, margins m_1..m_3 and r*, wall time and rollouts spent; report.md
+    loss.png, margins.png
+    baselines.csv, baselines.png   (--baselines random,cmaes) best loss vs rollouts, same loss
+    pareto.csv, pareto.png         (--pareto K) tracking vs J8 on held-out seeds
+    checkpoint.npz, manifest.json  rerunning the same command resumes from the last step
+
+A config TOML (--config) may hold a [tune] table with the flags' names (dashes as
+underscores) and [tune.gains.NAME] tables: tie, min, max, transform (see tuning/params.py).
+Flags given on the command line win over the file.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import math
+import time
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from .cli import UsageError, resolve_model
+from .output import out_dir, write_json, write_manifest
+
+HOLDOUT_OFFSET = 1_000_000       # held-out seeds: seed + HOLDOUT_OFFSET + i (never used in tuning)
+J_NAMES = [f"J{i}" for i in range(1, 9)]
+MARGINS = ["margin_1", "margin_2", "margin_3", "r_star"]
+# flags that a [tune] table may set, with their defaults (None: required elsewhere / computed)
+DEFAULTS = {
+    "scenario": "S2", "controller": "proposed", "gains": None, "duration": None, "seeds": 8, "seed": 0,
+    "steps": 60, "lr": 0.05, "optimizer": "adam", "schedule": "cosine", "clip": 1.0, "mode": "reverse",
+    "checkpoint": True, "free": None, "tie": "axis", "weights": "J1=1,J2=1,J3=1,J4=1,J5=1,J6=1",
+    "risk": "mean", "cvar_alpha": 0.25, "stability_weight": 10.0, "margin_fraction": 0.1, "r_max": None,
+    "eps_theta": 1e8, "patience": 15, "time_limit": None, "holdout": 64, "baselines": "",
+    "budget_factor": 5.0, "population": 16, "pareto": 0, "uncertainty": None,
+}
+
+
+def add_parser(sub):
+    t = sub.add_parser(
+        "tune", help="gradient tuning under the stability condition: gains.toml, history.csv, report",
+        description="Tune a controller's gains by gradient descent (optax Adam) through the whole "
+                    "closed-loop mission: the loss is a weighted sum of the smooth J-indices averaged "
+                    "over disturbance seeds (and scenarios), plus, for the proposed controller, a smooth "
+                    "hinge keeping the paper's stability margins m_1..m_3 positive and the ultimate "
+                    "bound r* below --r-max. Reports tuned vs initial gains on held-out seeds. "
+                    "Example: uvms tune --scenario S2 --steps 60 --out runs/tune")
+    t.add_argument("--config", default=None, metavar="FILE", help="TOML with a [tune] table (flags win)")
+    t.add_argument("--scenario", default=None, help="S1 | S2 | S3, or several comma-separated (default S2)")
+    t.add_argument("--controller", default=None, help="proposed (default) | pid | smc | robust")
+    t.add_argument("--gains", default=None, metavar="FILE", help="starting gains TOML (default: the paper's)")
+    t.add_argument("--duration", type=float, default=None, help="mission length [s] (default 50)")
+    t.add_argument("--seeds", type=int, default=None, help="disturbance seeds per step (default 8)")
+    t.add_argument("--seed", type=int, default=None, help="first tuning seed (default 0)")
+    t.add_argument("--steps", type=int, default=None, help="optimiser steps at most (default 60)")
+    t.add_argument("--lr", type=float, default=None, help="learning rate in log-gain space (default 0.05)")
+    t.add_argument("--optimizer", default=None, help="adam (default) | sgd")
+    t.add_argument("--schedule", default=None, help="cosine (default, to lr/10) | exponential | constant")
+    t.add_argument("--clip", type=float, default=None, help="gradient global-norm clip (default 1)")
+    t.add_argument("--mode", default=None, help="reverse (default, checkpointed) | forward (few parameters)")
+    t.add_argument("--no-checkpoint", dest="checkpoint", action="store_false", default=None,
+                   help="reverse mode without jax.checkpoint (more memory)")
+    t.add_argument("--free", default=None, help="comma-separated gains to tune (default: all of the controller's)")
+    t.add_argument("--tie", default=None, help="default tie of a free gain: axis (default) | block | identity")
+    t.add_argument("--weights", default=None, help="J weights, e.g. J1=1,J2=1,J8=1e-5 (default J1..J6 = 1)")
+    t.add_argument("--risk", default=None, help="mean (default) | cvar over the seeds")
+    t.add_argument("--cvar-alpha", type=float, default=None, help="CVaR tail fraction (default 0.25)")
+    t.add_argument("--stability-weight", type=float, default=None, help="penalty weight μ (default 10)")
+    t.add_argument("--margin-fraction", type=float, default=None,
+                   help="each margin keeps at least this fraction of its start (default 0.1)")
+    t.add_argument("--r-max", type=float, default=None, help="bound on r* (default 2 sqrt(eps_theta))")
+    t.add_argument("--eps-theta", type=float, default=None, help="ε_Θ >= |Θ_g|² (default 1e8)")
+    t.add_argument("--patience", type=int, default=None, help="early stop after N steps without improvement (15)")
+    t.add_argument("--time-limit", type=float, default=None, help="stop the gradient loop after N seconds")
+    t.add_argument("--holdout", type=int, default=None, help="held-out seeds of the final report (default 64)")
+    t.add_argument("--baselines", default=None, help="also run random,cmaes at the same loss and budget")
+    t.add_argument("--budget-factor", type=float, default=None,
+                   help="baseline rollouts = this x the gradient run's (default 5)")
+    t.add_argument("--population", type=int, default=None, help="baseline population per generation (16)")
+    t.add_argument("--pareto", type=int, default=None, help="K > 1: tracking vs J8 front of K weights")
+    t.add_argument("--uncertainty", default=None, metavar="FILE",
+                   help="disturbance spreads TOML ([uncertainty.NAME] value = x; default: montecarlo's)")
+    return t
+
+
+# --- configuration ------------------------------------------------------------------
+
+def resolve(args) -> dict:
+    """The run's settings: defaults < [tune] of --config < flags; validated (UsageError)."""
+    cfg, gain_opts = dict(DEFAULTS), {}
+    if args.config:
+        try:
+            data = tomllib.loads(Path(args.config).read_text())
+        except FileNotFoundError:
+            raise UsageError(f"{args.config}: no such config file") from None
+        except tomllib.TOMLDecodeError as e:
+            raise UsageError(f"{args.config}: malformed TOML ({e})") from None
+        tune = data.get("tune", {})
+        if set(data) - {"tune"} or not isinstance(tune, dict):
+            raise UsageError(f"{args.config}: expected one [tune] table")
+        gain_opts = tune.pop("gains", {})
+        for k, v in tune.items():
+            if k not in DEFAULTS:
+                raise UsageError(f"{args.config}: [tune].{k}: unknown setting (expected {', '.join(DEFAULTS)})")
+            cfg[k] = ",".join(map(str, v)) if isinstance(v, list) and k in ("free", "baselines", "scenario") else v
+    for k in DEFAULTS:
+        v = getattr(args, k, None)
+        if v is not None:
+            cfg[k] = v
+    for k in ("seeds", "steps", "patience", "holdout", "population"):
+        v = cfg[k]
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise UsageError(f"--{k.replace('_', '-')} must be a positive integer, got {v!r}")
+    if isinstance(cfg["pareto"], bool) or not isinstance(cfg["pareto"], int) or cfg["pareto"] < 0 or cfg["pareto"] == 1:
+        raise UsageError(f"--pareto must be 0 (off) or an integer >= 2, got {cfg['pareto']!r}")
+    for k in ("lr", "clip", "budget_factor", "eps_theta"):
+        v = cfg[k]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
+            raise UsageError(f"--{k.replace('_', '-')} must be a positive number, got {v!r}")
+    for k in ("duration", "time_limit", "r_max"):
+        v = cfg[k]
+        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0)):
+            raise UsageError(f"--{k.replace('_', '-')} must be a positive number, got {v!r}")
+    cfg["weights"] = parse_weights(cfg["weights"])
+    cfg["scenarios"] = [s.strip() for s in str(cfg["scenario"]).split(",") if s.strip()]
+    cfg["free"] = None if not cfg["free"] else [s.strip() for s in str(cfg["free"]).split(",") if s.strip()]
+    cfg["baselines"] = [s.strip() for s in str(cfg["baselines"] or "").split(",") if s.strip()]
+    from tuning.baselines import METHODS
+    for b in cfg["baselines"]:
+        if b not in METHODS:
+            raise UsageError(f"--baselines: unknown method {b!r} (choose from {', '.join(METHODS)})")
+    cfg["gain_options"] = gain_options(gain_opts, args.config)
+    return cfg
+
+
+def parse_weights(text) -> list:
+    """'J1=1,J8=1e-5' (or a {J: w} table) -> 8 weights (unnamed: 0)."""
+    w = [0.0] * 8
+    items = text.items() if isinstance(text, dict) else (
+        (p.split("=", 1) if "=" in p else (p, None)) for p in str(text).split(",") if p.strip())
+    for name, val in items:
+        name = name.strip()
+        if name not in J_NAMES:
+            raise UsageError(f"--weights: unknown index {name!r} (J1..J8)")
+        try:
+            x = float(val)
+        except (TypeError, ValueError):
+            raise UsageError(f"--weights: {name} needs a number, e.g. {name}=1") from None
+        if not (math.isfinite(x) and x >= 0):
+            raise UsageError(f"--weights: {name} must be finite and >= 0, got {val}")
+        w[J_NAMES.index(name)] = x
+    if not any(w):
+        raise UsageError("--weights: at least one weight must be > 0")
+    return w
+
+
+def gain_options(raw: dict, where) -> dict:
+    """[tune.gains.NAME] tables -> {name: GainOption}."""
+    from tuning.params import GainOption
+    out = {}
+    if not isinstance(raw, dict):
+        raise UsageError(f"{where}: [tune.gains] must be a table of tables")
+    for name, t in raw.items():
+        if not isinstance(t, dict):
+            raise UsageError(f"{where}: [tune.gains.{name}] must be a table")
+        bad = set(t) - {"tie", "min", "max", "transform"}
+        if bad:
+            raise UsageError(f"{where}: [tune.gains.{name}].{sorted(bad)[0]}: unknown key (tie, min, max, transform)")
+        out[name] = GainOption(tie=t.get("tie", "axis"), lower=t.get("min", 0.0), upper=t.get("max", math.inf),
+                               transform=t.get("transform", "log"))
+    return out
+
+
+def disturbance_spec(path):
+    """The tuning seeds' DisturbanceSpec: montecarlo's default disturbance spreads, or the
+    disturbance quantities of an uncertainty file (model quantities are montecarlo's)."""
+    from uvms_jax import scenarios
+    from .montecarlo import DIST_KEYS, MODEL_KEYS, read_spec
+    unc, _ = read_spec(path)
+    model = [k for k in unc if k in MODEL_KEYS]
+    if path is not None and model:
+        raise UsageError(f"{path}: tune samples disturbances only; {model[0]} is for uvms montecarlo")
+    return scenarios.DisturbanceSpec(**{k: unc[k][1]["value"] for k in DIST_KEYS if k in unc})
+
+
+# --- the run ----------------------------------------------------------------------------
+
+def run(args) -> int:
+    cfg = resolve(args)
+    import jax
+    import jax.numpy as jnp
+    from tuning import baselines, gradient
+    from tuning.objective import Objective, Tuning, margins_of, problem_from_mission
+    from tuning.params import GainSpace, GainOption, TuningError
+    from .batch import draws
+    from .gains import write_gains_file
+    from .mission import build
+
+    say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
+    dtype = jnp.float64 if args.x64 else jnp.float32
+    base = resolve_model(args)
+    missions = [build(base, s, cfg["controller"], cfg["gains"], cfg["duration"], dtype) for s in cfg["scenarios"]]
+    spec = disturbance_spec(cfg["uncertainty"])
+    out = out_dir(args, f"runs/tune-{'-'.join(cfg['scenarios'])}-{cfg['controller']}")
+    try:
+        space = GainSpace.make(missions[0].gains.vehicle, cfg["gain_options"], cfg["free"],
+                               GainOption(tie=cfg["tie"]))
+        objective = Objective(weights=tuple(cfg["weights"]), risk=cfg["risk"], cvar_alpha=cfg["cvar_alpha"],
+                              stability_weight=cfg["stability_weight"], margin_fraction=cfg["margin_fraction"],
+                              r_max=cfg["r_max"], eps_theta=cfg["eps_theta"])
+        opt = gradient.optimizer(cfg["lr"], cfg["steps"], cfg["optimizer"], cfg["schedule"], cfg["clip"])
+        if cfg["mode"] not in gradient.MODES:
+            raise TuningError(f"unknown gradient mode {cfg['mode']!r} (choose from {', '.join(gradient.MODES)})")
+    except TuningError as e:
+        raise UsageError(str(e)) from None
+    certified = cfg["controller"] == "proposed"
+    problems = tuple(problem_from_mission(m, draws(m, cfg["seeds"], cfg["seed"], spec)) for m in missions)
+    holdout = tuple(problem_from_mission(m, draws(m, cfg["holdout"], cfg["seed"] + HOLDOUT_OFFSET, spec))
+                    for m in missions)
+    tuning = Tuning(space, problems, objective, certified)
+    data = tuning.data()
+    theta0 = space.theta0
+    M_hat = missions[0].nominal.M_hat
+    m0 = np.asarray(margins_of(space, jnp.asarray(theta0, dtype), M_hat, objective.eps_theta)) if certified \
+        else np.zeros(4)
+    resolved = {k: v for k, v in cfg.items() if k != "gain_options"}
+    resolved["gain_options"] = {k: dataclasses.asdict(v) for k, v in cfg["gain_options"].items()}
+    resolved.update(model=base.name, x64=bool(args.x64), parameters=space.labels())
+    say(f"tuning {space.size} parameters of {cfg['controller']} on {', '.join(cfg['scenarios'])} "
+        f"({base.name}), {cfg['seeds']} seeds, {cfg['mode']} mode")
+
+    t_all = time.perf_counter()
+    loss_fn = gradient.make_loss(tuning)
+    w = jnp.asarray(cfg["weights"], dtype)
+    ones = jnp.ones(len(problems), dtype)
+    _, aux0 = loss_fn(jnp.asarray(theta0, dtype), data, w, ones, jnp.asarray(m0, dtype))
+    J0 = np.asarray(aux0["J_mean"], np.float64)
+    l_ref = J0 @ np.asarray(cfg["weights"])
+    if np.any(np.asarray(aux0["diverged"]) >= cfg["seeds"]) or not np.all(np.isfinite(l_ref)) or np.any(l_ref <= 0):
+        raise UsageError("the starting gains diverge on every tuning seed (or give a zero loss): start from gains that run")
+    say(f"  start: loss {float(np.sum(l_ref)):.5g} (smooth J, tuning seeds); "
+        + ("margins " + ", ".join(f"{x:.3g}" for x in m0) if certified else "no stability certificate"))
+
+    if cfg["pareto"]:
+        from .tune_report import pareto
+        return pareto(cfg, tuning, opt, data, missions, holdout, l_ref, J0, m0, out, args, say, dtype, resolved)
+
+    # resume
+    man_path, hist_path, state_path = out / "manifest.json", out / "history.csv", out / "checkpoint.npz"
+    resume = _resume(man_path, state_path, resolved)
+    write_manifest(out, args, {"resolved": resolved, "complete": False})
+    step_fn = gradient.make_step(tuning, opt, cfg["mode"], cfg["checkpoint"])
+    per_eval = baselines.rollouts_per_eval(tuning)
+    header = (["step", "loss", "tracking", "penalty"] + J_NAMES + MARGINS
+              + ["diverged", "grad_norm", "skipped", "time_s", "rollouts"] + space.labels())
+    history = _read_history(hist_path) if resume else []
+    if not resume:
+        _write_rows(hist_path, header, [], mode="w")
+    rec = None
+    t_loop = time.perf_counter()
+    for rec in gradient.run(tuning, opt, step_fn, theta0, data, cfg["weights"], l_ref, m0, steps=cfg["steps"],
+                            patience=cfg["patience"], time_limit=cfg["time_limit"], state_path=state_path,
+                            resume=resume, dtype=dtype):
+        row = ([rec["step"], rec["loss"], rec["tracking"], rec["penalty"]]
+               + list(rec["J"].mean(0) if len(problems) == 1 else rec["J"].sum(0)) + list(rec["margins"])
+               + [int(np.sum(rec["diverged"])), rec["grad_norm"], rec["skipped"], rec["time_s"],
+                  (rec["step"] + 1) * per_eval]
+               + _param_values(space, rec["theta"]))
+        _write_rows(hist_path, header, [row], mode="a")
+        history.append(dict(zip(header, row)))
+        say(f"  step {rec['step']:4d}  loss {rec['loss']:.5g}  penalty {rec['penalty']:.3g}  "
+            f"|g| {rec['grad_norm']:.3g}  {rec['time_s']:.2f} s{'  (skipped: non-finite)' if rec['skipped'] else ''}")
+    loop_s = time.perf_counter() - t_loop
+    best_theta = _best_from(state_path) if state_path.exists() else theta0     # best loss seen, not the last
+    tuned = space.gains(jnp.asarray(best_theta, dtype))
+    _write_gains(out / "gains.toml", cfg["controller"], tuned, missions[0].gains.joints, write_gains_file)
+    from .tune_report import final_report, plot_history
+    plot_history(out, history, certified)
+    report = final_report(cfg, tuning, missions, holdout, missions[0].gains.vehicle, tuned, objective, out, say,
+                          rollouts=len(history) * per_eval, loop_s=loop_s, wall_s=time.perf_counter() - t_all,
+                          steps=len(history))
+    if cfg["baselines"]:
+        from .tune_report import run_baselines
+        report["baselines"] = run_baselines(cfg, tuning, data, w, l_ref, m0, history, per_eval, out, say, dtype)
+        write_json(out / "report.json", report)
+    write_manifest(out, args, {"resolved": resolved, "complete": True})
+    say(f"wrote {out}/gains.toml, history.csv, report.json, report.md, loss.png"
+        + (", margins.png" if certified else ""))
+    return 0
+
+
+def _param_values(space, theta):
+    import jax.numpy as jnp
+    g = space.gains(jnp.asarray(theta))
+    vals = []
+    for grp in space.groups:
+        v = np.asarray(getattr(g, grp.name), np.float64)
+        vals.append(float(v) if grp.index is None else float(v[grp.index[0]]))
+    return vals
+
+
+def _best_from(state_path):
+    with np.load(state_path) as z:
+        return np.asarray(z["best_theta"])
+
+
+def _write_gains(path, controller, vehicle, joints, writer):
+    writer(path, {controller: vehicle, "joints": joints})
+
+
+def _write_rows(path, header, rows, mode):
+    with open(path, mode, newline="") as f:
+        wr = csv.writer(f)
+        if mode == "w":
+            wr.writerow(header)
+        for r in rows:
+            wr.writerow([("true" if x else "false") if isinstance(x, (bool, np.bool_)) else x for x in r])
+        f.flush()
+
+
+def _read_history(path):
+    if not path.exists():
+        return []
+    with open(path, newline="") as f:
+        return [{k: (float(v) if v not in ("true", "false") else v == "true") for k, v in r.items()}
+                for r in csv.DictReader(f)]
+
+
+def _resume(man_path, state_path, resolved) -> bool:
+    """True when --out holds an unfinished run of the same settings (continue it); a
+    different run's directory is refused, a finished one of the same settings restarts."""
+    import json
+    if not (man_path.exists() and state_path.exists()):
+        state_path.unlink(missing_ok=True)
+        return False
+    try:
+        old = json.loads(man_path.read_text())
+    except json.JSONDecodeError:
+        return False
+    if json.loads(json.dumps(old.get("resolved"), default=str)) != json.loads(json.dumps(resolved, default=str)):
+        raise UsageError(f"{man_path.parent} holds a different tuning run: use another --out or delete it")
+    if old.get("complete"):
+        state_path.unlink()
+        return False
+    return True

@@ -1,0 +1,254 @@
+"""The reporting half of `uvms tune`: held-out evaluation of initial vs tuned gains, the
+history plots, the gradient-free baselines at equal budget and the tracking-vs-energy
+Pareto front. Files as listed in `sweeps/tune.py`."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import numpy as np
+
+from .output import write_json
+
+J_NAMES = [f"J{i}" for i in range(1, 9)]
+
+
+def _gains_dict(g) -> dict:
+    return {f.name: np.asarray(getattr(g, f.name), np.float64).tolist() for f in dataclasses.fields(g)}
+
+
+def holdout_eval(missions, holdout, gain_sets):
+    """{scenario: (J (B, H, 8), diverged (B, H))} of a list of vehicle gain sets on the
+    held-out seeds, exact metrics, one program per scenario."""
+    import jax
+    from tuning.evaluate import evaluate, stack_gains
+    out = {}
+    for m, prob in zip(missions, holdout):
+        fn = jax.jit(lambda v, d, prob=prob: evaluate(prob, v, d))
+        J, div = fn(stack_gains(gain_sets), prob.data)
+        out[m.name] = (np.asarray(J, np.float64), np.asarray(div, bool))
+    return out
+
+
+def summarise(J, div, weights):
+    """Mean J (8,) and loss over the non-diverged seeds, the diverged count."""
+    ok = ~div
+    Jm = J[ok].mean(0) if ok.any() else np.full(8, np.nan)
+    loss = float(Jm @ np.asarray(weights)) if ok.any() else math.nan
+    return {**{n: float(x) for n, x in zip(J_NAMES, Jm)}, "loss": loss, "diverged": int(div.sum())}
+
+
+def exact_margins(vehicle, M_hat, eps_theta):
+    from uvms_jax import stability
+    mg = stability.margins(vehicle, M_hat, eps_theta)
+    return {"m_1": float(mg.m_1), "m_2": float(mg.m_2), "m_3": float(mg.m_3), "r_star": float(mg.r_star)}
+
+
+def final_report(cfg, tuning, missions, holdout, initial, tuned, objective, out, say, *, rollouts, loop_s,
+                 wall_s, steps):
+    """report.json / report.md: initial vs tuned on the held-out seeds."""
+    res = holdout_eval(missions, holdout, [initial, tuned])
+    rep = {"scenarios": {}, "weights": cfg["weights"], "holdout_seeds": cfg["holdout"],
+           "tuning_seeds": cfg["seeds"], "steps": steps, "rollouts": rollouts, "loop_s": loop_s, "wall_s": wall_s,
+           "initial_gains": _gains_dict(initial), "tuned_gains": _gains_dict(tuned)}
+    for name, (J, div) in res.items():
+        a, b = summarise(J[0], div[0], cfg["weights"]), summarise(J[1], div[1], cfg["weights"])
+        rep["scenarios"][name] = {"initial": a, "tuned": b,
+                                  "loss_change": (b["loss"] - a["loss"]) / a["loss"] if a["loss"] else math.nan}
+    if tuning.certified:
+        M_hat = missions[0].nominal.M_hat
+        rep["margins"] = {"initial": exact_margins(initial, M_hat, objective.eps_theta),
+                          "tuned": exact_margins(tuned, M_hat, objective.eps_theta),
+                          "r_max": objective.r_bound, "margin_fraction": objective.margin_fraction}
+        rep["certified"] = bool(all(rep["margins"]["tuned"][k] > 0 for k in ("m_1", "m_2", "m_3"))
+                                and rep["margins"]["tuned"]["r_star"] <= objective.r_bound)
+    write_json(out / "report.json", rep)
+    lines = [f"# uvms tune: {cfg['controller']} on {', '.join(cfg['scenarios'])}", "",
+             f"{steps} steps, {rollouts} rollouts, {loop_s:.1f} s in the gradient loop, {wall_s:.1f} s in all; "
+             f"{cfg['holdout']} held-out seeds (exact metrics)", "",
+             "| scenario | gains | " + " | ".join(J_NAMES) + " | loss | diverged |",
+             "|---" * 12 + "|"]
+    for name, r in rep["scenarios"].items():
+        for which in ("initial", "tuned"):
+            s = r[which]
+            lines.append(f"| {name} | {which} | " + " | ".join(f"{s[j]:.4g}" for j in J_NAMES)
+                         + f" | {s['loss']:.4g} | {s['diverged']} |")
+        lines.append(f"| {name} | change | | | | | | | | | {100 * r['loss_change']:+.1f} % | |")
+    if tuning.certified:
+        mg = rep["margins"]
+        lines += ["", "| margins | m_1 | m_2 | m_3 | r* |", "|---|---|---|---|---|"]
+        for which in ("initial", "tuned"):
+            x = mg[which]
+            lines.append(f"| {which} | {x['m_1']:.4g} | {x['m_2']:.4g} | {x['m_3']:.4g} | {x['r_star']:.4g} |")
+        lines.append(f"\nr* bound {mg['r_max']:.4g}; tuned gains certified: {rep['certified']}")
+    (out / "report.md").write_text("\n".join(lines) + "\n")
+    for name, r in rep["scenarios"].items():
+        say(f"  held-out {name}: loss {r['initial']['loss']:.5g} -> {r['tuned']['loss']:.5g} "
+            f"({100 * r['loss_change']:+.1f} %), diverged {r['initial']['diverged']} -> {r['tuned']['diverged']}")
+    if tuning.certified:
+        t = rep["margins"]["tuned"]
+        say(f"  tuned margins m_1 {t['m_1']:.4g}, m_2 {t['m_2']:.4g}, m_3 {t['m_3']:.4g}, r* {t['r_star']:.4g}"
+            f" (bound {rep['margins']['r_max']:.4g})")
+    return rep
+
+
+def plot_history(out, history, certified):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    if not history:
+        return
+    k = [h["step"] for h in history]
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.plot(k, [h["loss"] for h in history], label="loss")
+    ax.plot(k, [h["tracking"] for h in history], "--", label="J terms")
+    ax.plot(k, [h["penalty"] for h in history], ":", label="stability penalty")
+    ax.set_yscale("symlog", linthresh=1e-3)
+    ax.set_xlabel("step")
+    ax.set_ylabel("tuning loss (smooth J, tuning seeds)")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "loss.png", dpi=120)
+    plt.close(fig)
+    if not certified:
+        return
+    fig, axs = plt.subplots(1, 4, figsize=(12, 3))
+    for ax, key, lab in zip(axs, ["margin_1", "margin_2", "margin_3", "r_star"], ["m_1", "m_2", "m_3", "r*"]):
+        ax.plot(k, [h[key] for h in history])
+        ax.set_yscale("log")
+        ax.set_title(lab)
+        ax.set_xlabel("step")
+    fig.tight_layout()
+    fig.savefig(out / "margins.png", dpi=120)
+    plt.close(fig)
+
+
+def run_baselines(cfg, tuning, data, w, l_ref, m0, history, per_eval, out, say, dtype):
+    """Random search and CMA-ES on the same loss with budget_factor x the gradient's
+    rollouts; baselines.csv (method, generation, rollouts, best_loss, time_s), baselines.png
+    and a summary: each method's final best loss, and the rollouts the gradient run needed
+    to reach it."""
+    import csv
+    import jax.numpy as jnp
+    from tuning import baselines
+    grad_rollouts = len(history) * per_eval
+    budget = int(cfg["budget_factor"] * grad_rollouts)
+    batch_loss = baselines.make_batch_loss(tuning)
+    lr, m0j = jnp.asarray(l_ref, dtype), jnp.asarray(m0, dtype)
+    grad_best = np.minimum.accumulate([h["loss"] for h in history])
+    grad_x = [(h["step"] + 1) * per_eval for h in history]
+    curves, summary = {"gradient": (grad_x, list(grad_best))}, {}
+    rows = [["gradient", int(h["step"]), x, float(b), float(h["time_s"])] for h, x, b in zip(history, grad_x, grad_best)]
+    for method in cfg["baselines"]:
+        gen = baselines.random_search if method == "random" else baselines.cma_es
+        xs, ys, t0 = [], [], time.perf_counter()
+        for rec in gen(tuning, batch_loss, data, w, lr, m0j, budget=budget, pop=cfg["population"], seed=cfg["seed"],
+                       dtype=dtype):
+            xs.append(rec["rollouts"])
+            ys.append(rec["best_loss"])
+            rows.append([method, rec["generation"], rec["rollouts"], rec["best_loss"], rec["time_s"]])
+        curves[method] = (xs, ys)
+        final = ys[-1] if ys else math.nan
+        hit = next((x for x, b in zip(grad_x, grad_best) if b <= final), None)
+        summary[method] = {"final_best_loss": final, "rollouts": xs[-1] if xs else 0,
+                           "wall_s": time.perf_counter() - t0, "gradient_rollouts_to_reach": hit,
+                           "gradient_fraction": (hit / xs[-1]) if (hit and xs) else None}
+        say(f"  {method}: best loss {final:.5g} after {xs[-1] if xs else 0} rollouts; gradient reached it "
+            + (f"after {hit} ({100 * hit / xs[-1]:.0f} % of the rollouts)" if hit else "never"))
+    summary["gradient"] = {"final_best_loss": float(grad_best[-1]) if len(grad_best) else math.nan,
+                           "rollouts": grad_rollouts}
+    with open(out / "baselines.csv", "w", newline="") as f:
+        wr = csv.writer(f)
+        wr.writerow(["method", "generation", "rollouts", "best_loss", "time_s"])
+        wr.writerows(rows)
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    for name, (x, y) in curves.items():
+        ax.plot(x, y, label=name, drawstyle="steps-post")
+    ax.set_xlabel("rollouts")
+    ax.set_ylabel("best tuning loss")
+    ax.set_xscale("log")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "baselines.png", dpi=120)
+    plt.close(fig)
+    return summary
+
+
+def pareto(cfg, tuning, opt, data, missions, holdout, l_ref, J0, m0, out, args, say, dtype, resolved):
+    """K runs of L = (1 − λ) T / T_0 + λ J8 / J8_0 (T = the tracking terms of --weights, T_0 and
+    J8_0 at the start), λ = (k + ½) / K ascending, each warm-started from the last, all in
+    one compiled step program (weights are arguments). Held-out tracking and J8 of every
+    point, the starting and the paper's gains -> pareto.csv, pareto.png."""
+    import csv
+    import jax.numpy as jnp
+    from tuning import gradient
+    from .gains import paper_gains
+    from .output import write_manifest
+    K = cfg["pareto"]
+    w_track = np.asarray(cfg["weights"], np.float64).copy()
+    w_track[7] = 0.0
+    T0 = float(np.sum(J0 @ w_track))
+    E0 = float(np.sum(J0[:, 7]))
+    if T0 <= 0 or E0 <= 0:
+        from .cli import UsageError
+        raise UsageError("--pareto needs a positive tracking loss and J8 at the starting gains")
+    step_fn = gradient.make_step(tuning, opt, cfg["mode"], cfg["checkpoint"])
+    theta = tuning.space.theta0
+    points = []
+    t0 = time.perf_counter()
+    for k in range(K):
+        lam = (k + 0.5) / K
+        w = (1 - lam) * w_track / T0
+        w[7] += lam / E0
+        ones = np.ones(len(tuning.problems))
+        best = None
+        for rec in gradient.run(tuning, opt, step_fn, theta, data, w, ones, m0, steps=cfg["steps"],
+                                patience=cfg["patience"], time_limit=cfg["time_limit"], dtype=dtype):
+            best = rec
+        theta = best["best_theta"]
+        points.append((lam, theta))
+        say(f"  pareto λ = {lam:.3f}: loss {best['best_loss']:.4g} after {best['step'] + 1} steps")
+    space = tuning.space
+    sets = [missions[0].gains.vehicle] + [space.gains(jnp.asarray(th, dtype)) for _, th in points]
+    paper = paper_gains(cfg["controller"], missions[0].model.n_joints)
+    import uvms_jax as u
+    sets.append(u.cast(paper, dtype))
+    res = holdout_eval(missions, holdout, sets)
+    rows = []
+    labels = ["initial"] + [f"lambda={lam:.3f}" for lam, _ in points] + ["paper"]
+    for i, lab in enumerate(labels):
+        T = E = 0.0
+        ndiv = 0
+        for J, div in res.values():
+            s = summarise(J[i], div[i], w_track)
+            T, E, ndiv = T + s["loss"], E + s["J8"], ndiv + s["diverged"]
+        rows.append({"point": lab, "lambda": points[i - 1][0] if 0 < i <= K else None, "tracking": T, "J8": E,
+                     "diverged": ndiv})
+    with open(out / "pareto.csv", "w", newline="") as f:
+        wr = csv.DictWriter(f, fieldnames=list(rows[0]))
+        wr.writeheader()
+        wr.writerows(rows)
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(5, 4))
+    front = rows[1:K + 1]
+    ax.plot([r["J8"] for r in front], [r["tracking"] for r in front], "o-", label="tuned (λ ascending)")
+    ax.plot(rows[-1]["J8"], rows[-1]["tracking"], "r*", ms=12, label="paper's gains")
+    if cfg["gains"]:
+        ax.plot(rows[0]["J8"], rows[0]["tracking"], "ks", label="starting gains")
+    ax.set_xlabel("J8 = ∫‖τ_v‖ dt [N s] (held-out mean)")
+    ax.set_ylabel("tracking loss (held-out mean)")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "pareto.png", dpi=120)
+    plt.close(fig)
+    write_json(out / "pareto.json", {"points": rows, "wall_s": time.perf_counter() - t0})
+    write_manifest(out, args, {"resolved": resolved, "complete": True})
+    say(f"wrote {out}/pareto.csv, pareto.png")
+    return 0

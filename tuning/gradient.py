@@ -1,0 +1,166 @@
+"""Gradient tuning with optax: value-and-grad and the update in one `jit`.
+
+    opt  = optimizer(lr=0.05, steps=60)                 # clip → Adam → schedule, NaN-guarded
+    step = make_step(tuning, opt, mode="reverse")       # jitted (θ, opt_state, data, w, l_ref, m0)
+    for rec in run(tuning, opt, step, theta0, ...):     # one dict per step (history row)
+        ...
+
+Modes. "reverse": `jax.value_and_grad` through the whole `lax.scan`, with the control
+period wrapped in `jax.checkpoint` (checkpoint=True, the default): the backward pass keeps
+only the scan carry per step and recomputes the period, so memory grows with steps × carry
+instead of steps × every intermediate. "forward": P Jacobian-vector products (one per
+parameter, vmapped, `jax.jvp`) — no stored trajectory at all; cheaper than reverse for a
+handful of parameters (tied gains).
+
+NaN guards: a step whose loss or gradient is not finite leaves θ and the optimiser state
+unchanged (`optax.apply_if_finite`) and is counted in the record (`skipped`). Early
+stopping: `patience` steps without the best loss improving by more than `rel_tol`.
+Checkpoint / resume: `save_state` / `load_state` write θ, the best θ, the optimiser state
+and the step count to one .npz (atomic replace); the loop resumes from them.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from .objective import Tuning
+from .params import TuningError
+
+OPTIMIZERS = ("adam", "sgd")
+SCHEDULES = ("constant", "cosine", "exponential")
+MODES = ("reverse", "forward")
+
+
+def optimizer(lr: float = 0.05, steps: int = 60, name: str = "adam", schedule: str = "cosine",
+              clip: float = 1.0, max_skips: int = 10) -> optax.GradientTransformation:
+    """clip_by_global_norm(clip) → adam | sgd(momentum 0.9) with a learning-rate schedule
+    (cosine decay to lr/10 over `steps`, exponential to lr/10, or constant), wrapped in
+    apply_if_finite (at most `max_skips` consecutive non-finite steps are skipped)."""
+    if not (isinstance(lr, (int, float)) and math.isfinite(lr) and lr > 0):
+        raise TuningError(f"learning rate must be a positive number, got {lr}")
+    if name not in OPTIMIZERS:
+        raise TuningError(f"unknown optimizer {name!r} (choose from {', '.join(OPTIMIZERS)})")
+    if schedule not in SCHEDULES:
+        raise TuningError(f"unknown schedule {schedule!r} (choose from {', '.join(SCHEDULES)})")
+    if not (math.isfinite(clip) and clip > 0):
+        raise TuningError(f"gradient clip must be a positive number, got {clip}")
+    n = max(int(steps), 1)
+    if schedule == "cosine":
+        sched = optax.cosine_decay_schedule(lr, n, alpha=0.1)
+    elif schedule == "exponential":
+        sched = optax.exponential_decay(lr, n, 0.1)
+    else:
+        sched = optax.constant_schedule(lr)
+    core = optax.adam(sched) if name == "adam" else optax.sgd(sched, momentum=0.9)
+    return optax.apply_if_finite(optax.chain(optax.clip_by_global_norm(clip), core), max_skips)
+
+
+def value_and_grad(tuning: Tuning, mode: str = "reverse", checkpoint: bool = True):
+    """f(θ, data, w, l_ref, m0) -> ((L, aux), ∂L/∂θ) in the chosen mode (not jitted)."""
+    if mode not in MODES:
+        raise TuningError(f"unknown gradient mode {mode!r} (choose from {', '.join(MODES)})")
+
+    def loss(theta, data, w, l_ref, m0):
+        return tuning.loss(theta, data, w, l_ref, m0, checkpoint=checkpoint)
+
+    if mode == "reverse":
+        return jax.value_and_grad(loss, has_aux=True)
+
+    def fwd(theta, data, w, l_ref, m0):
+        f = lambda th: loss(th, data, w, l_ref, m0)
+        basis = jnp.eye(theta.shape[0], dtype=theta.dtype)
+        (val, aux), (dval, _) = jax.vmap(lambda v: jax.jvp(f, (theta,), (v,)), out_axes=((None, None), 0))(basis)
+        return (val, aux), dval
+    return fwd
+
+
+def make_step(tuning: Tuning, opt: optax.GradientTransformation, mode: str = "reverse", checkpoint: bool = True):
+    """jit(θ, opt_state, data, w, l_ref, m0) -> (θ_new, opt_state_new, L, aux, |g|, finite)."""
+    vg = value_and_grad(tuning, mode, checkpoint)
+
+    def step(theta, opt_state, data, w, l_ref, m0):
+        (L, aux), g = vg(theta, data, w, l_ref, m0)
+        updates, opt_state = opt.update(g, opt_state, theta)
+        finite = jnp.isfinite(L) & jnp.all(jnp.isfinite(g))
+        return optax.apply_updates(theta, updates), opt_state, L, aux, jnp.linalg.norm(g), finite
+    return jax.jit(step)
+
+
+def make_loss(tuning: Tuning, checkpoint: bool = False):
+    """jit(θ, data, w, l_ref, m0) -> (L, aux): the loss alone (no gradient)."""
+    return jax.jit(lambda th, d, w, l, m: tuning.loss(th, d, w, l, m, checkpoint=checkpoint))
+
+
+def save_state(path, theta, best_theta, best_loss, opt_state, step, stale):
+    """θ, best θ, best loss, optimiser state leaves, step and stale count to an .npz (atomic)."""
+    leaves = jax.tree_util.tree_leaves(opt_state)
+    arrays = {f"opt_{i}": np.asarray(x) for i, x in enumerate(leaves)}
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez(tmp, theta=np.asarray(theta), best_theta=np.asarray(best_theta), best_loss=float(best_loss),
+             step=int(step), stale=int(stale), n_opt=len(leaves), **arrays)
+    tmp.replace(path)
+
+
+def load_state(path, opt_state_like):
+    """(θ, best θ, best loss, optimiser state, step, stale) from `save_state`'s file."""
+    with np.load(path) as z:
+        leaves, treedef = jax.tree_util.tree_flatten(opt_state_like)
+        if int(z["n_opt"]) != len(leaves):
+            raise TuningError(f"{path}: optimiser state does not match this run (delete it to start over)")
+        new = [jnp.asarray(z[f"opt_{i}"], jnp.asarray(l).dtype) for i, l in enumerate(leaves)]
+        return (np.asarray(z["theta"]), np.asarray(z["best_theta"]), float(z["best_loss"]),
+                jax.tree_util.tree_unflatten(treedef, new), int(z["step"]), int(z["stale"]))
+
+
+def run(tuning: Tuning, opt, step_fn, theta0, data, weights, l_ref, m0, *, steps: int, patience: int = 15,
+        rel_tol: float = 1e-4, time_limit: float | None = None, state_path=None, resume: bool = False,
+        dtype=None):
+    """Run up to `steps` optimiser steps; yield one record per step:
+
+        {"step", "loss", "tracking", "penalty", "J" (n_problems, 8), "diverged", "margins" (4,),
+         "grad_norm", "skipped", "time_s", "theta" (P,), "best_loss", "best_theta"}
+
+    (loss etc. at θ_k before its update). Stops early after `patience` steps without a
+    relative improvement of `rel_tol` of the best loss, or when `time_limit` seconds have
+    passed. With `state_path` the state is saved after every step; `resume` continues from it."""
+    dtype = dtype or jnp.zeros(()).dtype
+    theta = jnp.asarray(theta0, dtype)
+    opt_state = opt.init(theta)
+    best_theta, best_loss, k0, stale = np.asarray(theta0, np.float64), math.inf, 0, 0
+    if resume and state_path is not None and Path(state_path).exists():
+        th, best_theta, best_loss, opt_state, k0, stale = load_state(state_path, opt_state)
+        theta = jnp.asarray(th, dtype)
+    w = jnp.asarray(weights, dtype)
+    l_ref = jnp.asarray(l_ref, dtype)
+    m0 = jnp.asarray(m0, dtype)
+    t_start = time.perf_counter()
+    for k in range(k0, steps):
+        if stale >= patience or (time_limit is not None and time.perf_counter() - t_start > time_limit):
+            break
+        t0 = time.perf_counter()
+        new_theta, new_state, L, aux, gnorm, finite = step_fn(theta, opt_state, data, w, l_ref, m0)
+        L = float(L)
+        dt = time.perf_counter() - t0
+        th_np = np.asarray(theta, np.float64)
+        finite = bool(finite)
+        if finite and L < best_loss * (1 - rel_tol):
+            best_loss, best_theta, stale = L, th_np, 0
+        else:
+            stale += 1
+        rec = {"step": k, "loss": L, "tracking": float(aux["tracking"]), "penalty": float(aux["penalty"]),
+               "J": np.asarray(aux["J_mean"], np.float64), "diverged": np.asarray(aux["diverged"]),
+               "margins": np.asarray(aux["margins"], np.float64), "grad_norm": float(gnorm),
+               "skipped": not finite, "time_s": dt, "theta": th_np, "best_loss": best_loss,
+               "best_theta": best_theta}
+        theta, opt_state = new_theta, new_state
+        if state_path is not None:
+            save_state(state_path, theta, best_theta, best_loss, opt_state, k + 1, stale)
+        yield rec
