@@ -122,7 +122,7 @@ def _forward(u, grp: _Group):
     if lo == 0:
         return hi * jax.nn.sigmoid(u)
     a, b = math.log(lo), math.log(hi)
-    return jnp.exp(a + (b - a) * jax.nn.sigmoid(u))
+    return jnp.clip(jnp.exp(a + (b - a) * jax.nn.sigmoid(u)), lo, hi)      # clip: exp(log hi) rounds
 
 
 def _inverse(g: float, grp: _Group) -> float:

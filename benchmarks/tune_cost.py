@@ -1,0 +1,86 @@
+"""Cost of a tuning gradient step against a forward rollout of the same batch, and the
+peak memory of the compiled programs (XLA's memory analysis: arguments + outputs + temporaries).
+
+    python benchmarks/tune_cost.py [--duration 50] [--seeds 8] [--repeats 3] [--tie axis] [--x64]
+
+Prints one JSON object: per program (forward loss; reverse with and without checkpoint;
+forward-mode), compile_s, median run_s over --repeats, ratio to the forward loss, and
+peak_bytes with its ratio to the forward loss. All programs run in this process on the
+same inputs (default preset, S2, proposed, the tuning seeds' default disturbances).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--duration", type=float, default=50.0)
+    ap.add_argument("--seeds", type=int, default=8)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--tie", default="axis")
+    ap.add_argument("--modes", default="forward_loss,reverse_ckpt,reverse,forward_mode")
+    ap.add_argument("--x64", action="store_true")
+    a = ap.parse_args()
+    import jax
+    if a.x64:
+        jax.config.update("jax_enable_x64", True)
+    import jax.numpy as jnp
+    import numpy as np
+    import uvms_jax as U
+    from sweeps.batch import draws
+    from sweeps.mission import build
+    from sweeps.tune import disturbance_spec
+    from tuning import gradient
+    from tuning.objective import Objective, Tuning, margins_of, problem_from_mission
+    from tuning.params import GainOption, GainSpace
+
+    dtype = jnp.float64 if a.x64 else jnp.float32
+    m = build(U.load_preset(), "S2", "proposed", None, a.duration, dtype)
+    space = GainSpace.make(m.gains.vehicle, default=GainOption(tie=a.tie))
+    tun = Tuning(space, (problem_from_mission(m, draws(m, a.seeds, 0, disturbance_spec(None))),), Objective(), True)
+    th = jnp.asarray(space.theta0, dtype)
+    args = (tun.data(), jnp.asarray(tun.objective.weights, dtype), jnp.ones(1, dtype),
+            margins_of(space, th, m.nominal.M_hat, 1e8))
+    programs = {
+        "forward_loss": jax.jit(lambda t, *r: tun.loss(t, *r, checkpoint=False)[0]),
+        "reverse_ckpt": jax.jit(gradient.value_and_grad(tun, "reverse", True)),
+        "reverse": jax.jit(gradient.value_and_grad(tun, "reverse", False)),
+        "forward_mode": jax.jit(gradient.value_and_grad(tun, "forward", False)),
+    }
+    res = {"device": str(jax.devices()[0]), "dtype": str(jnp.dtype(dtype)), "duration": a.duration,
+           "seeds": a.seeds, "parameters": space.size, "programs": {}}
+    for name in a.modes.split(","):
+        f = programs[name]
+        t0 = time.perf_counter()
+        comp = f.lower(th, *args).compile()
+        compile_s = time.perf_counter() - t0
+        mem = comp.memory_analysis()
+        peak = None
+        if mem is not None:
+            peak = int(mem.argument_size_in_bytes + mem.output_size_in_bytes + mem.temp_size_in_bytes)
+        jax.block_until_ready(comp(th, *args))
+        ts = []
+        for _ in range(a.repeats):
+            t0 = time.perf_counter()
+            jax.block_until_ready(comp(th, *args))
+            ts.append(time.perf_counter() - t0)
+        res["programs"][name] = {"compile_s": compile_s, "run_s": float(np.median(ts)), "peak_bytes": peak}
+        print(name, res["programs"][name], file=sys.stderr, flush=True)
+    base = res["programs"].get("forward_loss")
+    if base:
+        for p in res["programs"].values():
+            p["time_ratio"] = p["run_s"] / base["run_s"]
+            p["memory_ratio"] = (p["peak_bytes"] / base["peak_bytes"]) if p["peak_bytes"] and base["peak_bytes"] else None
+    print(json.dumps(res, indent=2))
+
+
+if __name__ == "__main__":
+    main()

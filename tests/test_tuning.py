@@ -1,0 +1,253 @@
+"""Gradient tuning (tuning/ and `uvms tune`): the gain parameterisation, gradients of the
+tuning loss against finite differences (float64, 300-step horizon, with and without
+jax.checkpoint, and forward mode), the optimiser loop (descent, resume after an
+interruption, NaN guard), and the CLI (outputs readable by other commands, bad input).
+
+The reverse-mode programs compile slowly on CPU for the 6-link arm (~90 s), so the
+gradient checks use the default preset cut to its first two links (as
+test_integrators.py does); the CLI test uses forward mode on two tied gains."""
+
+import csv
+import dataclasses
+import json
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import uvms_jax as U
+from sweeps.batch import draws
+from sweeps.cli import main
+from sweeps.gains import read_gains_file
+from sweeps.mission import build
+from tuning import gradient
+from tuning.objective import Objective, Tuning, margins_of, problem_from_mission
+from tuning.params import GainOption, GainSpace, TuningError
+from uvms_jax import scenarios
+from uvms_jax.controllers import proposed
+
+SPEC = scenarios.DisturbanceSpec(current_scale=0.2, current_phase=0.5, current_yaw=0.3, noise_pos=0.005,
+                                 noise_att=0.002, init_pos=0.1)
+
+
+def two_link_model():
+    spec = U.io.preset_spec(U.DEFAULT_PRESET)
+    spec["arm"]["link"] = spec["arm"]["link"][:2]
+    spec["model"]["name"] = "phoenix_two_links"
+    return U.build_model(spec)
+
+
+# --- parameterisation ------------------------------------------------------------
+
+def test_theta0_reproduces_the_starting_gains_and_ties_share_parameters():
+    g0 = proposed.paper_gains(jnp.float64)
+    space = GainSpace.make(g0, {"K_s": GainOption(tie="block"), "K_w": GainOption(tie=[0, 0, 0, 1, 1, 2])})
+    labels = space.labels()
+    assert "K_s[0,1,2]" in labels and "K_s[3,4,5]" in labels and "K_w[5]" in labels
+    assert space.size == 6 + 2 + 4 + 1 + 6 + 3
+    g = space.gains(jnp.asarray(space.theta0))
+    for f in dataclasses.fields(g0):
+        want = np.asarray(getattr(g0, f.name))
+        if f.name == "beta":
+            assert float(g.beta) == pytest.approx(1e-3)      # β = 0 cannot live in log space: lifted
+        else:
+            np.testing.assert_allclose(np.asarray(getattr(g, f.name)), want, rtol=1e-12)
+    # a move of one tied parameter moves its whole group, and only it
+    j = labels.index("K_s[3,4,5]")
+    g2 = space.gains(jnp.asarray(space.theta0).at[j].add(math.log(2.0)))
+    np.testing.assert_allclose(np.asarray(g2.K_s), [2000, 2000, 2000, 4000, 4000, 4000], rtol=1e-12)
+
+
+@pytest.mark.parametrize("opt", [GainOption(lower=10.0, upper=5000.0), GainOption(lower=10.0),
+                                 GainOption(upper=5000.0), GainOption(transform="softplus", lower=1.0)])
+def test_bounds_hold_for_any_theta(opt):
+    g0 = proposed.paper_gains(jnp.float64)
+    space = GainSpace.make(g0, {"K_s": opt}, free=["K_s"])
+    assert space.size == 6
+    for th in (np.full(6, -50.0), np.full(6, 50.0), np.random.default_rng(0).normal(0, 10, 6)):
+        K = np.asarray(space.gains(jnp.asarray(th)).K_s)
+        assert np.all(K >= opt.lower) and np.all(K <= opt.upper) and np.all(np.isfinite(K))
+    np.testing.assert_allclose(np.asarray(space.gains(jnp.asarray(space.theta0)).K_s), 2000.0, rtol=1e-9)
+
+
+@pytest.mark.parametrize("options, free, needle", [
+    ({"K_s": GainOption(lower=-1.0)}, None, "lower bound must be finite and >= 0"),
+    ({"K_s": GainOption(lower=5.0, upper=1.0)}, None, "upper bound must be > lower bound"),
+    ({"K_w": GainOption(tie=[0, 0, 1])}, None, "tie has 3 labels, the gain has 6 entries"),
+    ({"K_w": GainOption(tie="pairs")}, None, "unknown tie 'pairs'"),
+    ({"K_bogus": GainOption()}, None, "unknown gain 'K_bogus'"),
+    ({}, ["K_s", "Kp"], "unknown gain 'Kp'"),
+    ({"beta": GainOption(tie=[0])}, None, "is a scalar"),
+    ({"K_s": GainOption(transform="exp")}, None, "unknown transform"),
+])
+def test_bad_gain_options_raise_one_line(options, free, needle):
+    with pytest.raises(TuningError, match=needle.replace("[", r"\[").replace("(", r"\(")):
+        GainSpace.make(proposed.paper_gains(jnp.float64), options, free)
+
+
+def test_bad_optimiser_settings():
+    for kw, needle in [({"lr": 0.0}, "learning rate"), ({"lr": math.nan}, "learning rate"),
+                       ({"name": "rmsprop"}, "unknown optimizer"), ({"schedule": "step"}, "unknown schedule")]:
+        with pytest.raises(TuningError, match=needle):
+            gradient.optimizer(**kw)
+    with pytest.raises(TuningError, match="weights"):
+        Objective(weights=(0.0,) * 8)
+
+
+# --- gradients ---------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def small():
+    """S2 on the two-link model, 300 steps (3 s), 2 seeds, every gain per axis (29 parameters)."""
+    m = build(two_link_model(), "S2", "proposed", None, 3.0, jnp.float64)
+    space = GainSpace.make(m.gains.vehicle)
+    tun = Tuning(space, (problem_from_mission(m, draws(m, 2, 0, SPEC)),), Objective(), True)
+    th0 = jnp.asarray(space.theta0)
+    m0 = margins_of(space, th0, m.nominal.M_hat, 1e8)
+    args = (tun.data(), jnp.asarray(tun.objective.weights), jnp.ones(1), m0)
+    return tun, th0, args
+
+
+def _fd(f, th0, h=1e-3):
+    """Fourth-order central differences (truncation O(h⁴) ~ 1e-12 in log-gain space)."""
+    out = []
+    for i in range(th0.shape[0]):
+        e = jnp.zeros_like(th0).at[i].set(h)
+        out.append((8 * (f(th0 + e) - f(th0 - e)) - (f(th0 + 2 * e) - f(th0 - 2 * e))) / (12 * h))
+    return np.asarray(out, np.float64)
+
+
+@pytest.fixture(scope="module")
+def fd_grad(small):
+    tun, th0, args = small
+    f = jax.jit(lambda th: tun.loss(th, *args)[0])
+    return _fd(f, th0)
+
+
+@pytest.mark.parametrize("mode, checkpoint", [("reverse", True), ("reverse", False), ("forward", False)])
+def test_gradient_matches_finite_differences(small, fd_grad, mode, checkpoint):
+    """Every one of the 29 gain parameters (the penalty included), rel ≤ 1e-4 of each
+    component, with a floor of 1e-6 of the gradient's largest component for the ones that
+    are ~0 (where differences of a loss ~0.3 lose digits: its rounding is ~1e-13)."""
+    tun, th0, args = small
+    (L, aux), g = jax.jit(gradient.value_and_grad(tun, mode, checkpoint))(th0, *args)
+    g = np.asarray(g)
+    scale = np.max(np.abs(fd_grad))
+    err = np.abs(g - fd_grad) / np.maximum(np.abs(fd_grad), 1e-6 * scale)
+    print(f"{mode} checkpoint={checkpoint}: worst relative error {err.max():.2e} over {g.size} parameters")
+    assert np.isfinite(float(L)) and err.max() <= 1e-4, (err, tun.space.labels())
+
+
+# --- the loop ---------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def loop():
+    """0.5 s of S2 on the two-link model, 2 seeds, block ties (11 parameters)."""
+    m = build(two_link_model(), "S2", "proposed", None, 0.5, jnp.float64)
+    space = GainSpace.make(m.gains.vehicle, default=GainOption(tie="block"))
+    tun = Tuning(space, (problem_from_mission(m, draws(m, 2, 0, SPEC)),), Objective(), True)
+    m0 = np.asarray(margins_of(space, jnp.asarray(space.theta0), m.nominal.M_hat, 1e8))
+    opt = gradient.optimizer(0.1, 6)
+    return tun, opt, gradient.make_step(tun, opt, "forward"), m0
+
+
+def test_loop_descends_and_resumes_exactly(loop, tmp_path):
+    tun, opt, step, m0 = loop
+    kw = dict(steps=6, patience=100, dtype=jnp.float64)
+    w, lref = tun.objective.weights, np.ones(1)
+    full = list(gradient.run(tun, opt, step, tun.space.theta0, tun.data(), w, lref, m0, **kw))
+    assert full[-1]["best_loss"] < full[0]["loss"]
+    path = tmp_path / "checkpoint.npz"
+    first = []
+    for rec in gradient.run(tun, opt, step, tun.space.theta0, tun.data(), w, lref, m0, state_path=path, **kw):
+        first.append(rec)
+        if len(first) == 3:
+            break                                            # "killed" after step 2 was saved
+    rest = list(gradient.run(tun, opt, step, tun.space.theta0, tun.data(), w, lref, m0, state_path=path,
+                             resume=True, **kw))
+    assert [r["step"] for r in rest] == [3, 4, 5]
+    for a, b in zip(full, first + rest):
+        np.testing.assert_array_equal(a["theta"], b["theta"])
+        assert a["loss"] == b["loss"]
+
+
+def test_non_finite_steps_are_guarded(loop):
+    """A NaN J (here: a NaN weight) costs the divergence loss, finite; a NaN that reaches
+    the loss anyway (here: NaN starting margins in the penalty) skips the update."""
+    tun, opt, step, m0 = loop
+    th = jnp.asarray(tun.space.theta0)
+    state = opt.init(th)
+    bad_w = jnp.asarray(tun.objective.weights).at[0].set(jnp.nan)
+    _, _, L, _, g, finite = step(th, state, tun.data(), bad_w, jnp.ones(1), jnp.asarray(m0))
+    assert bool(finite) and float(L) == pytest.approx(tun.objective.divergence_factor * 1.0, rel=1e-3)
+    new, _, L, _, _, finite = step(th, state, tun.data(), jnp.asarray(tun.objective.weights), jnp.ones(1),
+                                   jnp.full(4, jnp.nan))
+    assert not bool(finite)
+    np.testing.assert_array_equal(np.asarray(new), np.asarray(th))     # θ unchanged
+
+
+# --- CLI -------------------------------------------------------------------------------
+
+def run_cli(capsys, *argv):
+    rc = main(list(argv))
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def test_cli_tune_writes_readable_outputs(capsys, tmp_path):
+    out = tmp_path / "t"
+    rc, so, err = run_cli(capsys, "tune", "--duration", "0.2", "--seeds", "2", "--steps", "3", "--holdout", "3",
+                          "--mode", "forward", "--free", "K_s,K_lambda", "--tie", "identity", "--out", str(out),
+                          "--x64")
+    assert rc == 0, err
+    with open(out / "history.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 3 and {"loss", "J1", "margin_2", "r_star", "grad_norm", "K_s", "K_lambda"} <= set(rows[0])
+    rep = json.loads((out / "report.json").read_text())
+    s2 = rep["scenarios"]["S2"]
+    assert set(s2) == {"initial", "tuned", "loss_change"} and rep["rollouts"] == 3 * 2
+    assert rep["margins"]["tuned"]["m_1"] > 0
+    tables = read_gains_file(out / "gains.toml", 6)
+    assert set(tables) == {"proposed", "joints"}
+    np.testing.assert_allclose(np.asarray(tables["proposed"].K_s), rep["tuned_gains"]["K_s"])
+    assert (out / "loss.png").stat().st_size > 5000 and (out / "margins.png").stat().st_size > 5000
+    # another command reads the tuned gains
+    rc, _, err = run_cli(capsys, "simulate", "--gains", str(out / "gains.toml"), "--duration", "0.05",
+                         "--out", str(tmp_path / "sim"), "--quiet")
+    assert rc == 0, err
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--lr", "0"], "--lr must be a positive number"),
+    (["--free", "K_s,K_bogus"], "unknown gain 'K_bogus'"),
+    (["--weights", "J9=1"], "unknown index 'J9'"),
+    (["--weights", "J1=-1"], "J1 must be finite and >= 0"),
+    (["--tie", "pairs"], "unknown tie 'pairs'"),
+    (["--mode", "sideways"], "unknown gradient mode"),
+    (["--baselines", "pso"], "unknown method 'pso'"),
+    (["--pareto", "1"], "--pareto must be 0"),
+    (["--seeds", "0"], "--seeds must be a positive integer"),
+])
+def test_cli_bad_input_exits_2(capsys, tmp_path, argv, needle):
+    rc, _, err = run_cli(capsys, "tune", "--duration", "0.05", "--out", str(tmp_path), *argv)
+    lines = [l for l in err.splitlines() if l.strip()]
+    assert rc == 2 and len(lines) == 1 and needle in lines[0], err
+
+
+@pytest.mark.parametrize("body, needle", [
+    ("[tune.gains.K_s]\nmin = -1.0\n", "lower bound must be finite and >= 0"),
+    ("[tune.gains.K_w]\ntie = [0, 1]\n", "tie has 2 labels, the gain has 6 entries"),
+    ("[tune.gains.K_x]\ntie = 'axis'\n", "unknown gain 'K_x'"),
+    ("[tune]\nlr = 0.0\n", "--lr must be a positive number"),
+    ("[tune]\nsteps = 'many'\n", "--steps must be a positive integer"),
+    ("[tune]\nlearning_rate = 0.1\n", "unknown setting"),
+    ("[tune\n", "malformed TOML"),
+])
+def test_cli_bad_config_exits_2(capsys, tmp_path, body, needle):
+    cfg = tmp_path / "tune.toml"
+    cfg.write_text(body)
+    rc, _, err = run_cli(capsys, "tune", "--config", str(cfg), "--duration", "0.05", "--out", str(tmp_path / "o"))
+    lines = [l for l in err.splitlines() if l.strip()]
+    assert rc == 2 and len(lines) == 1 and needle in lines[0], err
