@@ -38,7 +38,7 @@ MARGINS = ["margin_1", "margin_2", "margin_3", "r_star"]
 # flags that a [tune] table may set, with their defaults (None: required elsewhere / computed)
 DEFAULTS = {
     "scenario": "S2", "controller": "proposed", "gains": None, "duration": None, "seeds": 8, "seed": 0,
-    "steps": 60, "lr": 0.05, "optimizer": "adam", "schedule": "cosine", "clip": 1.0, "mode": "reverse",
+    "steps": 60, "lr": 0.1, "optimizer": "adam", "schedule": "cosine", "clip": 1.0, "mode": "reverse",
     "checkpoint": True, "free": None, "tie": "axis", "weights": "J1=1,J2=1,J3=1,J4=1,J5=1,J6=1",
     "risk": "mean", "cvar_alpha": 0.25, "stability_weight": 10.0, "margin_fraction": 0.1, "r_max": None,
     "eps_theta": 1e8, "patience": 15, "time_limit": None, "holdout": 64, "baselines": "",
@@ -63,7 +63,8 @@ def add_parser(sub):
     t.add_argument("--seeds", type=int, default=None, help="disturbance seeds per step (default 8)")
     t.add_argument("--seed", type=int, default=None, help="first tuning seed (default 0)")
     t.add_argument("--steps", type=int, default=None, help="optimiser steps at most (default 60)")
-    t.add_argument("--lr", type=float, default=None, help="learning rate in log-gain space (default 0.05)")
+    t.add_argument("--lr", type=float, default=None,
+                   help="learning rate in log-gain space (default 0.1: about 10 %% per step)")
     t.add_argument("--optimizer", default=None, help="adam (default) | sgd")
     t.add_argument("--schedule", default=None, help="cosine (default, to lr/10) | exponential | constant")
     t.add_argument("--clip", type=float, default=None, help="gradient global-norm clip (default 1)")
@@ -197,7 +198,6 @@ def disturbance_spec(path):
 
 def run(args) -> int:
     cfg = resolve(args)
-    import jax
     import jax.numpy as jnp
     from tuning import baselines, gradient
     from tuning.objective import Objective, Tuning, margins_of, problem_from_mission
@@ -207,6 +207,7 @@ def run(args) -> int:
     from .mission import build
 
     say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
+    t_all = time.perf_counter()
     dtype = jnp.float64 if args.x64 else jnp.float32
     base = resolve_model(args)
     missions = [build(base, s, cfg["controller"], cfg["gains"], cfg["duration"], dtype) for s in cfg["scenarios"]]
@@ -239,7 +240,6 @@ def run(args) -> int:
     say(f"tuning {space.size} parameters of {cfg['controller']} on {', '.join(cfg['scenarios'])} "
         f"({base.name}), {cfg['seeds']} seeds, {cfg['mode']} mode")
 
-    t_all = time.perf_counter()
     loss_fn = gradient.make_loss(tuning)
     w = jnp.asarray(cfg["weights"], dtype)
     ones = jnp.ones(len(problems), dtype)
@@ -266,7 +266,6 @@ def run(args) -> int:
     history = _read_history(hist_path) if resume else []
     if not resume:
         _write_rows(hist_path, header, [], mode="w")
-    rec = None
     t_loop = time.perf_counter()
     for rec in gradient.run(tuning, opt, step_fn, theta0, data, cfg["weights"], l_ref, m0, steps=cfg["steps"],
                             patience=cfg["patience"], time_limit=cfg["time_limit"], state_path=state_path,
@@ -287,7 +286,7 @@ def run(args) -> int:
     from .tune_report import final_report, plot_history
     plot_history(out, history, certified)
     report = final_report(cfg, tuning, missions, holdout, missions[0].gains.vehicle, tuned, objective, out, say,
-                          rollouts=len(history) * per_eval, loop_s=loop_s, wall_s=time.perf_counter() - t_all,
+                          rollouts=len(history) * per_eval, loop_s=loop_s, t_start=t_all,
                           steps=len(history))
     if cfg["baselines"]:
         from .tune_report import run_baselines

@@ -47,9 +47,11 @@ def exact_margins(vehicle, M_hat, eps_theta):
 
 
 def final_report(cfg, tuning, missions, holdout, initial, tuned, objective, out, say, *, rollouts, loop_s,
-                 wall_s, steps):
-    """report.json / report.md: initial vs tuned on the held-out seeds."""
+                 t_start, steps):
+    """report.json / report.md: initial vs tuned on the held-out seeds. wall_s runs from
+    t_start (the start of the command, after imports) to the end of the held-out evaluation."""
     res = holdout_eval(missions, holdout, [initial, tuned])
+    wall_s = time.perf_counter() - t_start
     rep = {"scenarios": {}, "weights": cfg["weights"], "holdout_seeds": cfg["holdout"],
            "tuning_seeds": cfg["seeds"], "steps": steps, "rollouts": rollouts, "loop_s": loop_s, "wall_s": wall_s,
            "initial_gains": _gains_dict(initial), "tuned_gains": _gains_dict(tuned)}

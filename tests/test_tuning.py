@@ -200,7 +200,7 @@ def test_cli_tune_writes_readable_outputs(capsys, tmp_path):
     out = tmp_path / "t"
     rc, so, err = run_cli(capsys, "tune", "--duration", "0.2", "--seeds", "2", "--steps", "3", "--holdout", "3",
                           "--mode", "forward", "--free", "K_s,K_lambda", "--tie", "identity", "--out", str(out),
-                          "--x64")
+                          "--x64", "--baselines", "random,cmaes", "--budget-factor", "2", "--population", "3")
     assert rc == 0, err
     with open(out / "history.csv") as f:
         rows = list(csv.DictReader(f))
@@ -213,10 +213,32 @@ def test_cli_tune_writes_readable_outputs(capsys, tmp_path):
     assert set(tables) == {"proposed", "joints"}
     np.testing.assert_allclose(np.asarray(tables["proposed"].K_s), rep["tuned_gains"]["K_s"])
     assert (out / "loss.png").stat().st_size > 5000 and (out / "margins.png").stat().st_size > 5000
+    # baselines: same loss, 2 x the gradient's 6 rollouts, counted the same way
+    with open(out / "baselines.csv") as f:
+        base = list(csv.DictReader(f))
+    for method in ("random", "cmaes"):
+        rows_m = [r for r in base if r["method"] == method]
+        assert rows_m and int(rows_m[-1]["rollouts"]) <= 12
+        best = [float(r["best_loss"]) for r in rows_m]
+        assert best == sorted(best, reverse=True)                     # best-so-far never rises
+    assert rep["baselines"]["random"]["rollouts"] <= 12 and (out / "baselines.png").exists()
     # another command reads the tuned gains
     rc, _, err = run_cli(capsys, "simulate", "--gains", str(out / "gains.toml"), "--duration", "0.05",
                          "--out", str(tmp_path / "sim"), "--quiet")
     assert rc == 0, err
+
+
+def test_cli_pareto_front(capsys, tmp_path):
+    out = tmp_path / "p"
+    rc, _, err = run_cli(capsys, "tune", "--duration", "0.1", "--seeds", "2", "--steps", "2", "--holdout", "2",
+                         "--mode", "forward", "--free", "K_s", "--tie", "identity", "--pareto", "2",
+                         "--weights", "J1=1,J2=1,J3=1", "--out", str(out), "--x64", "--quiet")
+    assert rc == 0, err
+    with open(out / "pareto.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [r["point"] for r in rows] == ["initial", "lambda=0.250", "lambda=0.750", "paper"]
+    assert all(float(r["J8"]) > 0 and float(r["tracking"]) > 0 for r in rows)
+    assert (out / "pareto.png").stat().st_size > 5000
 
 
 @pytest.mark.parametrize("argv, needle", [

@@ -1,6 +1,6 @@
 """Gradient tuning with optax: value-and-grad and the update in one `jit`.
 
-    opt  = optimizer(lr=0.05, steps=60)                 # clip → Adam → schedule, NaN-guarded
+    opt  = optimizer(lr=0.1, steps=60)                  # clip → Adam → schedule, NaN-guarded
     step = make_step(tuning, opt, mode="reverse")       # jitted (θ, opt_state, data, w, l_ref, m0)
     for rec in run(tuning, opt, step, theta0, ...):     # one dict per step (history row)
         ...
@@ -38,7 +38,7 @@ SCHEDULES = ("constant", "cosine", "exponential")
 MODES = ("reverse", "forward")
 
 
-def optimizer(lr: float = 0.05, steps: int = 60, name: str = "adam", schedule: str = "cosine",
+def optimizer(lr: float = 0.1, steps: int = 60, name: str = "adam", schedule: str = "cosine",
               clip: float = 1.0, max_skips: int = 10) -> optax.GradientTransformation:
     """clip_by_global_norm(clip) → adam | sgd(momentum 0.9) with a learning-rate schedule
     (cosine decay to lr/10 over `steps`, exponential to lr/10, or constant), wrapped in
