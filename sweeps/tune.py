@@ -87,7 +87,8 @@ def add_parser(sub):
     t.add_argument("--baselines", default=None, help="also run random,cmaes at the same loss and budget")
     t.add_argument("--budget-factor", type=float, default=None,
                    help="baseline rollouts = this x the gradient run's (default 5)")
-    t.add_argument("--population", type=int, default=None, help="baseline population per generation (16)")
+    t.add_argument("--population", type=int, default=None,
+                   help="baseline candidates per generation (default 16, at least 4)")
     t.add_argument("--pareto", type=int, default=None, help="K > 1: tracking vs J8 front of K weights")
     t.add_argument("--uncertainty", default=None, metavar="FILE",
                    help="disturbance spreads TOML ([uncertainty.NAME] value = x; default: montecarlo's)")
@@ -122,6 +123,8 @@ def resolve(args) -> dict:
         v = cfg[k]
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:
             raise UsageError(f"--{k.replace('_', '-')} must be a positive integer, got {v!r}")
+    if cfg["population"] < 4:
+        raise UsageError(f"--population must be at least 4 (CMA-ES needs 2 parents), got {cfg['population']}")
     if isinstance(cfg["pareto"], bool) or not isinstance(cfg["pareto"], int) or cfg["pareto"] < 0 or cfg["pareto"] == 1:
         raise UsageError(f"--pareto must be 0 (off) or an integer >= 2, got {cfg['pareto']!r}")
     for k in ("lr", "clip", "budget_factor", "eps_theta"):

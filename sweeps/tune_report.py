@@ -118,8 +118,12 @@ def plot_history(out, history, certified):
         return
     fig, axs = plt.subplots(1, 4, figsize=(12, 3))
     for ax, key, lab in zip(axs, ["margin_1", "margin_2", "margin_3", "r_star"], ["m_1", "m_2", "m_3", "r*"]):
-        ax.plot(k, [h[key] for h in history])
-        ax.set_yscale("log")
+        v = np.asarray([h[key] for h in history], float)
+        ax.plot(k, v)
+        if np.all(v[np.isfinite(v)] > 0):
+            ax.set_yscale("log")
+        else:                                                          # zero or violated margins
+            ax.axhline(0.0, color="0.5", lw=0.8)
         ax.set_title(lab)
         ax.set_xlabel("step")
     fig.tight_layout()

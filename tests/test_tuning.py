@@ -46,6 +46,7 @@ def test_theta0_reproduces_the_starting_gains_and_ties_share_parameters():
     space = GainSpace.make(g0, {"K_s": GainOption(tie="block"), "K_w": GainOption(tie=[0, 0, 0, 1, 1, 2])})
     labels = space.labels()
     assert "K_s[0,1,2]" in labels and "K_s[3,4,5]" in labels and "K_w[5]" in labels
+    assert GainSpace.make(g0, default=GainOption(tie="identity")).labels()[:2] == ["K_lambda", "K_s"]
     assert space.size == 6 + 2 + 4 + 1 + 6 + 3
     g = space.gains(jnp.asarray(space.theta0))
     for f in dataclasses.fields(g0):
@@ -175,15 +176,16 @@ def test_loop_descends_and_resumes_exactly(loop, tmp_path):
 
 def test_non_finite_steps_are_guarded(loop):
     """A NaN J (here: a NaN weight) costs the divergence loss, finite; a NaN that reaches
-    the loss anyway (here: NaN starting margins in the penalty) skips the update."""
+    the loss anyway (here: a NaN reference loss L_ref, which scales the divergence loss and
+    the penalty) skips the update."""
     tun, opt, step, m0 = loop
     th = jnp.asarray(tun.space.theta0)
     state = opt.init(th)
     bad_w = jnp.asarray(tun.objective.weights).at[0].set(jnp.nan)
     _, _, L, _, g, finite = step(th, state, tun.data(), bad_w, jnp.ones(1), jnp.asarray(m0))
     assert bool(finite) and float(L) == pytest.approx(tun.objective.divergence_factor * 1.0, rel=1e-3)
-    new, _, L, _, _, finite = step(th, state, tun.data(), jnp.asarray(tun.objective.weights), jnp.ones(1),
-                                   jnp.full(4, jnp.nan))
+    new, _, L, _, _, finite = step(th, state, tun.data(), jnp.asarray(tun.objective.weights),
+                                   jnp.full(1, jnp.nan), jnp.asarray(m0))
     assert not bool(finite)
     np.testing.assert_array_equal(np.asarray(new), np.asarray(th))     # θ unchanged
 
@@ -200,7 +202,7 @@ def test_cli_tune_writes_readable_outputs(capsys, tmp_path):
     out = tmp_path / "t"
     rc, so, err = run_cli(capsys, "tune", "--duration", "0.2", "--seeds", "2", "--steps", "3", "--holdout", "3",
                           "--mode", "forward", "--free", "K_s,K_lambda", "--tie", "identity", "--out", str(out),
-                          "--x64", "--baselines", "random,cmaes", "--budget-factor", "2", "--population", "3")
+                          "--x64", "--baselines", "random,cmaes", "--budget-factor", "2", "--population", "4")
     assert rc == 0, err
     with open(out / "history.csv") as f:
         rows = list(csv.DictReader(f))
@@ -251,6 +253,7 @@ def test_cli_pareto_front(capsys, tmp_path):
     (["--baselines", "pso"], "unknown method 'pso'"),
     (["--pareto", "1"], "--pareto must be 0"),
     (["--seeds", "0"], "--seeds must be a positive integer"),
+    (["--population", "2"], "--population must be at least 4"),
 ])
 def test_cli_bad_input_exits_2(capsys, tmp_path, argv, needle):
     rc, _, err = run_cli(capsys, "tune", "--duration", "0.05", "--out", str(tmp_path), *argv)

@@ -209,10 +209,11 @@ class GainSpace:
         return np.array([_inverse(g.g0, g) for g in self.groups])
 
     def labels(self) -> list:
-        """A readable name per parameter: 'K_s[0:3]', 'beta', ..."""
+        """A readable name per parameter: 'K_s' (the whole diagonal), 'K_s[0,1,2]', 'K_s[3]', 'beta'."""
         out = []
         for g in self.groups:
-            if g.index is None:
+            size = jnp.size(getattr(self.initial, g.name))
+            if g.index is None or (size > 1 and tuple(g.index) == tuple(range(size))):
                 out.append(g.name)
             elif len(g.index) == 1:
                 out.append(f"{g.name}[{g.index[0]}]")
