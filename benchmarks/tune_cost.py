@@ -2,10 +2,12 @@
 peak memory of the compiled programs (XLA's memory analysis: arguments + outputs + temporaries).
 
     python benchmarks/tune_cost.py [--duration 50] [--seeds 8] [--repeats 3] [--tie axis] [--x64]
+                                   [--modes forward_loss,reverse_ckpt,reverse_ckpt2,reverse,forward_mode]
 
-Prints one JSON object: per program (forward loss; reverse with and without checkpoint;
-forward-mode), compile_s, median run_s over --repeats, ratio to the forward loss, and
-peak_bytes with its ratio to the forward loss. All programs run in this process on the
+Prints one JSON object: per program (forward loss; reverse without checkpoint, with one
+checkpoint per period (reverse_ckpt) or L nested levels (reverse_ckptL); forward mode),
+compile_s, median run_s over --repeats, ratio to the forward loss, and peak_bytes with
+its ratio to the forward loss. All programs run in this process on the
 same inputs (default preset, S2, proposed, the tuning seeds' default disturbances).
 """
 
@@ -26,7 +28,7 @@ def main():
     ap.add_argument("--seeds", type=int, default=8)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--tie", default="axis")
-    ap.add_argument("--modes", default="forward_loss,reverse_ckpt,reverse,forward_mode")
+    ap.add_argument("--modes", default="forward_loss,reverse_ckpt,reverse_ckpt2,reverse_ckpt3,forward_mode")
     ap.add_argument("--x64", action="store_true")
     a = ap.parse_args()
     import jax
@@ -49,16 +51,20 @@ def main():
     th = jnp.asarray(space.theta0, dtype)
     args = (tun.data(), jnp.asarray(tun.objective.weights, dtype), jnp.ones(1, dtype),
             margins_of(space, th, m.nominal.M_hat, 1e8))
-    programs = {
-        "forward_loss": jax.jit(lambda t, *r: tun.loss(t, *r, checkpoint=False)[0]),
-        "reverse_ckpt": jax.jit(gradient.value_and_grad(tun, "reverse", True)),
-        "reverse": jax.jit(gradient.value_and_grad(tun, "reverse", False)),
-        "forward_mode": jax.jit(gradient.value_and_grad(tun, "forward", False)),
-    }
+    def program(name):
+        if name == "forward_loss":
+            return jax.jit(lambda t, *r: tun.loss(t, *r, checkpoint=False)[0])
+        if name == "forward_mode":
+            return jax.jit(gradient.value_and_grad(tun, "forward", False))
+        if name == "reverse":
+            return jax.jit(gradient.value_and_grad(tun, "reverse", 0))
+        if name.startswith("reverse_ckpt"):                  # reverse_ckpt = 1 level, reverse_ckptL = L levels
+            return jax.jit(gradient.value_and_grad(tun, "reverse", int(name[len("reverse_ckpt"):] or 1)))
+        raise SystemExit(f"unknown program {name!r} (forward_loss, forward_mode, reverse, reverse_ckpt[L])")
     res = {"device": str(jax.devices()[0]), "dtype": str(jnp.dtype(dtype)), "duration": a.duration,
            "seeds": a.seeds, "parameters": space.size, "programs": {}}
     for name in a.modes.split(","):
-        f = programs[name]
+        f = program(name)
         t0 = time.perf_counter()
         comp = f.lower(th, *args).compile()
         compile_s = time.perf_counter() - t0

@@ -39,7 +39,7 @@ MARGINS = ["margin_1", "margin_2", "margin_3", "r_star"]
 DEFAULTS = {
     "scenario": "S2", "controller": "proposed", "gains": None, "duration": None, "seeds": 8, "seed": 0,
     "steps": 60, "lr": 0.1, "optimizer": "adam", "schedule": "cosine", "clip": 1.0, "mode": "reverse",
-    "checkpoint": True, "free": None, "tie": "axis", "weights": "J1=1,J2=1,J3=1,J4=1,J5=1,J6=1",
+    "checkpoint": 1, "free": None, "tie": "axis", "weights": "J1=1,J2=1,J3=1,J4=1,J5=1,J6=1",
     "risk": "mean", "cvar_alpha": 0.25, "stability_weight": 10.0, "margin_fraction": 0.1, "r_max": None,
     "eps_theta": 1e8, "patience": 15, "time_limit": None, "holdout": 64, "baselines": "",
     "budget_factor": 5.0, "population": 16, "pareto": 0, "uncertainty": None,
@@ -69,8 +69,12 @@ def add_parser(sub):
     t.add_argument("--schedule", default=None, help="cosine (default, to lr/10) | exponential | constant")
     t.add_argument("--clip", type=float, default=None, help="gradient global-norm clip (default 1)")
     t.add_argument("--mode", default=None, help="reverse (default, checkpointed) | forward (few parameters)")
-    t.add_argument("--no-checkpoint", dest="checkpoint", action="store_false", default=None,
-                   help="reverse mode without jax.checkpoint (more memory)")
+    t.add_argument("--checkpoint", type=int, default=None, metavar="L",
+                   help="reverse-mode memory: 0 keeps every residual, 1 (default) checkpoints each control "
+                        "period (T carries), L >= 2 nests L levels of segments (about L*T^(1/L) carries, "
+                        "L forward sweeps)")
+    t.add_argument("--no-checkpoint", dest="checkpoint", action="store_const", const=0,
+                   help="the same as --checkpoint 0 (most memory)")
     t.add_argument("--free", default=None, help="comma-separated gains to tune (default: all of the controller's)")
     t.add_argument("--tie", default=None, help="default tie of a free gain: axis (default) | block | identity")
     t.add_argument("--weights", default=None, help="J weights, e.g. J1=1,J2=1,J8=1e-5 (default J1..J6 = 1)")
@@ -123,6 +127,10 @@ def resolve(args) -> dict:
         v = cfg[k]
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:
             raise UsageError(f"--{k.replace('_', '-')} must be a positive integer, got {v!r}")
+    if isinstance(cfg["checkpoint"], bool):                            # TOML checkpoint = true | false
+        cfg["checkpoint"] = int(cfg["checkpoint"])
+    if not isinstance(cfg["checkpoint"], int) or not 0 <= cfg["checkpoint"] <= 8:
+        raise UsageError(f"--checkpoint must be an integer from 0 to 8 (levels), got {cfg['checkpoint']!r}")
     if cfg["population"] < 4:
         raise UsageError(f"--population must be at least 4 (CMA-ES needs 2 parents), got {cfg['population']}")
     if isinstance(cfg["pareto"], bool) or not isinstance(cfg["pareto"], int) or cfg["pareto"] < 0 or cfg["pareto"] == 1:

@@ -127,9 +127,11 @@ def fd_grad(small):
     return _fd(f, th0)
 
 
-@pytest.mark.parametrize("mode, checkpoint", [("reverse", True), ("reverse", False), ("forward", False)])
+@pytest.mark.parametrize("mode, checkpoint", [("reverse", 1), ("reverse", 0), ("reverse", 3), ("forward", 0)])
 def test_gradient_matches_finite_differences(small, fd_grad, mode, checkpoint):
-    """Every one of the 29 gain parameters (the penalty included), rel ≤ 1e-4 of each
+    """Reverse mode with checkpoint levels 1 (each period), 0 (none) and 3 (nested, 7·7·7
+    periods: the padding path), and forward mode. Every one of the 29 gain parameters
+    (the penalty included), rel ≤ 1e-4 of each
     component, with a floor of 1e-6 of the gradient's largest component for the ones that
     are ~0 (where differences of a loss ~0.3 lose digits: its rounding is ~1e-13)."""
     tun, th0, args = small
@@ -254,6 +256,7 @@ def test_cli_pareto_front(capsys, tmp_path):
     (["--pareto", "1"], "--pareto must be 0"),
     (["--seeds", "0"], "--seeds must be a positive integer"),
     (["--population", "2"], "--population must be at least 4"),
+    (["--checkpoint", "-1"], "--checkpoint must be an integer from 0 to 8"),
 ])
 def test_cli_bad_input_exits_2(capsys, tmp_path, argv, needle):
     rc, _, err = run_cli(capsys, "tune", "--duration", "0.05", "--out", str(tmp_path), *argv)

@@ -5,12 +5,15 @@
     for rec in run(tuning, opt, step, theta0, ...):     # one dict per step (history row)
         ...
 
-Modes. "reverse": `jax.value_and_grad` through the whole `lax.scan`, with the control
-period wrapped in `jax.checkpoint` (checkpoint=True, the default): the backward pass keeps
-only the scan carry per step and recomputes the period, so memory grows with steps × carry
-instead of steps × every intermediate. "forward": P Jacobian-vector products (one per
-parameter, vmapped, `jax.jvp`) — no stored trajectory at all; cheaper than reverse for a
-handful of parameters (tied gains).
+Modes. "reverse": `jax.value_and_grad` through the whole `lax.scan`, with `checkpoint`
+levels of `jax.checkpoint` (`uvms_jax.checkpoint`): 1 (the default) wraps each control
+period, so the backward pass keeps only the scan carry per step and recomputes the period
+(memory T × carry instead of T × every intermediate); L ≥ 2 nests segments (about
+L·T^(1/L) carries, one more forward sweep per level); 0 keeps everything. The floor is one
+period's backward working set, about 7× the whole loss-only forward pass (benchmarks/
+tune_cost.py). "forward": P Jacobian-vector products (one per parameter, vmapped,
+`jax.jvp`) — no stored trajectory at all; cheaper than reverse for a handful of
+parameters (tied gains).
 
 NaN guards: a step whose loss or gradient is not finite leaves θ and the optimiser state
 unchanged (`optax.apply_if_finite`) and is counted in the record (`skipped`). Early
@@ -62,7 +65,7 @@ def optimizer(lr: float = 0.1, steps: int = 60, name: str = "adam", schedule: st
     return optax.apply_if_finite(optax.chain(optax.clip_by_global_norm(clip), core), max_skips)
 
 
-def value_and_grad(tuning: Tuning, mode: str = "reverse", checkpoint: bool = True):
+def value_and_grad(tuning: Tuning, mode: str = "reverse", checkpoint: int = 1):
     """f(θ, data, w, l_ref, m0) -> ((L, aux), ∂L/∂θ) in the chosen mode (not jitted)."""
     if mode not in MODES:
         raise TuningError(f"unknown gradient mode {mode!r} (choose from {', '.join(MODES)})")
@@ -81,7 +84,7 @@ def value_and_grad(tuning: Tuning, mode: str = "reverse", checkpoint: bool = Tru
     return fwd
 
 
-def make_step(tuning: Tuning, opt: optax.GradientTransformation, mode: str = "reverse", checkpoint: bool = True):
+def make_step(tuning: Tuning, opt: optax.GradientTransformation, mode: str = "reverse", checkpoint: int = 1):
     """jit(θ, opt_state, data, w, l_ref, m0) -> (θ_new, opt_state_new, L, aux, |g|, finite)."""
     vg = value_and_grad(tuning, mode, checkpoint)
 
@@ -93,7 +96,7 @@ def make_step(tuning: Tuning, opt: optax.GradientTransformation, mode: str = "re
     return jax.jit(step)
 
 
-def make_loss(tuning: Tuning, checkpoint: bool = False):
+def make_loss(tuning: Tuning, checkpoint: int = 0):
     """jit(θ, data, w, l_ref, m0) -> (L, aux): the loss alone (no gradient)."""
     return jax.jit(lambda th, d, w, l, m: tuning.loss(th, d, w, l, m, checkpoint=checkpoint))
 

@@ -119,7 +119,7 @@ def problem_from_mission(mission, dists) -> Problem:
                                     planner_params=mission.planner_params, dists=dists))
 
 
-def rollouts(space: GainSpace, prob: Problem, theta, data: ProblemData, *, smooth=True, checkpoint=False):
+def rollouts(space: GainSpace, prob: Problem, theta, data: ProblemData, *, smooth=True, checkpoint=0):
     """J (S, 8) and diverged (S,) of the gains at θ over the seeds of `data.dists`."""
     vehicle = space.gains(theta)
     g = common.Combined(vehicle=vehicle, joints=data.joints)
@@ -179,7 +179,7 @@ class Tuning:
     def data(self):
         return tuple(p.data for p in self.problems)
 
-    def loss(self, theta, data, weights, l_ref, m0, *, checkpoint=True):
+    def loss(self, theta, data, weights, l_ref, m0, *, checkpoint=1):
         """(L, aux) at θ (module notes). data: tuple of ProblemData (one per problem);
         weights (8,); l_ref (n_problems,); m0 (4,) starting margins (ignored if not
         certified). aux: J_mean (n_problems, 8) over the non-diverged seeds, diverged

@@ -39,6 +39,7 @@ import jax.numpy as jnp
 from . import kinematics, scenarios
 from . import spatial as sp
 from .actuators import saturate, saturate_smooth
+from .checkpoint import checkpointed_scan
 from .controllers.base import Controller, Measurement
 from .integrators import DEFAULT_METHOD, DEFAULT_SUBSTEPS, step as plant_step
 from .metrics import DELTA, WIDTH_MAX, metrics_final, metrics_init, metrics_update, pose_error
@@ -145,14 +146,15 @@ def simulate(model: Model, controller: Controller, gains, nominal, scn: scenario
              method: str = DEFAULT_METHOD, substeps: int = DEFAULT_SUBSTEPS, record: bool = False,
              smooth: bool = False, q0=None, state0: State | None = None, sat_width=SAT_WIDTH,
              delta=DELTA, width_max=WIDTH_MAX, bound=DIVERGE_BOUND, planner: Planner | None = None,
-             planner_params=None, checkpoint: bool = False):
+             planner_params=None, checkpoint: bool | int = False):
     """Run `steps` (default scn.steps) control periods of the closed loop.
 
     q0 (n,): centre of the joint references and the initial joint angles before scn.dq0
     (default zeros; e.g. `io.q0_of(spec)` for a preset's nominal pose). state0 replaces
     the scenario's initial state. smooth=True uses saturate_smooth(sat_width) and the
-    smooth metrics (delta, width_max). checkpoint=True wraps the step in jax.checkpoint
-    (reverse-mode memory). Returns (J (8,), final Carry, Trajectory or None).
+    smooth metrics (delta, width_max). checkpoint: levels of nested jax.checkpoint for
+    reverse mode (False/0 none, True/1 each period, L ≥ 2 nested segments: see
+    `uvms_jax.checkpoint`). Returns (J (8,), final Carry, Trajectory or None).
     """
     dtype = jnp.result_type(model.vehicle.mass)
     scn = cast(scn, dtype)
@@ -225,8 +227,6 @@ def simulate(model: Model, controller: Controller, gains, nominal, scn: scenario
                              tau_applied=tau, ctrl=ctrl, diverged=div)
         return new, out
 
-    if checkpoint:
-        body = jax.checkpoint(body)
     xs = (jnp.arange(steps, dtype=jnp.int32), jnp.arange(steps, dtype=dtype) * dt)
-    final, traj = jax.lax.scan(body, carry0, xs)
+    final, traj = checkpointed_scan(body, carry0, xs, int(checkpoint))
     return metrics_final(final.acc, smooth=smooth, width_max=width_max), final, traj
