@@ -185,6 +185,12 @@ def run_baselines(cfg, tuning, data, w, l_ref, m0, history, per_eval, out, say, 
     return summary
 
 
+def _non_dominated(rows):
+    """The rows no other row beats in both tracking and J8 (lower is better)."""
+    return [r for r in rows if not any(o["tracking"] <= r["tracking"] and o["J8"] <= r["J8"]
+                                       and (o["tracking"] < r["tracking"] or o["J8"] < r["J8"]) for o in rows)]
+
+
 def pareto(cfg, tuning, opt, data, missions, holdout, l_ref, J0, m0, out, args, say, dtype, resolved):
     """K runs of L = (1 − λ) T / T_0 + λ J8 / J8_0 (T = the tracking terms of --weights, T_0 and
     J8_0 at the start), λ = (k + ½) / K ascending, each warm-started from the last, all in
@@ -243,8 +249,13 @@ def pareto(cfg, tuning, opt, data, missions, holdout, l_ref, J0, m0, out, args, 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(5, 4))
-    front = rows[1:K + 1]
-    ax.plot([r["J8"] for r in front], [r["tracking"] for r in front], "o-", label="tuned (λ ascending)")
+    tuned = rows[1:K + 1]
+    front = sorted(_non_dominated(tuned), key=lambda r: r["J8"])
+    ax.plot([r["J8"] for r in tuned], [r["tracking"] for r in tuned], "o", color="C0", label="tuned, weight λ of J8")
+    ax.plot([r["J8"] for r in front], [r["tracking"] for r in front], "-", color="C0", label="non-dominated")
+    for r in tuned:
+        ax.annotate(f"λ={r['lambda']:.2f}", (r["J8"], r["tracking"]), textcoords="offset points", xytext=(4, 4),
+                    fontsize=8)
     ax.plot(rows[-1]["J8"], rows[-1]["tracking"], "r*", ms=12, label="paper's gains")
     if cfg["gains"]:
         ax.plot(rows[0]["J8"], rows[0]["tracking"], "ks", label="starting gains")
