@@ -9,11 +9,13 @@ Modes. "reverse": `jax.value_and_grad` through the whole `lax.scan`, with `check
 levels of `jax.checkpoint` (`uvms_jax.checkpoint`): 1 (the default) wraps each control
 period, so the backward pass keeps only the scan carry per step and recomputes the period
 (memory T × carry instead of T × every intermediate); L ≥ 2 nests segments (about
-L·T^(1/L) carries, one more forward sweep per level); 0 keeps everything. The floor is one
-period's backward working set, about 7× the whole loss-only forward pass (benchmarks/
-tune_cost.py). "forward": P Jacobian-vector products (one per parameter, vmapped,
-`jax.jvp`) — no stored trajectory at all; cheaper than reverse for a handful of
-parameters (tied gains).
+L·T^(1/L) carries, one more forward sweep per level); 0 keeps everything. Each period
+keeps its measurement-noise draws (a checkpoint policy) instead of rerunning the random
+generator. At 50 s on the 2-core CPU one level costs ~6× the loss-only forward pass in
+time and ~130× in memory, three levels ~10× and ~3.5× (benchmarks/tune_cost.py).
+"forward": P Jacobian-vector products (one per parameter, vmapped, `jax.jvp`) — no
+stored trajectory at all; cheaper than reverse only for a handful of parameters (tied
+gains).
 
 NaN guards: a step whose loss or gradient is not finite leaves θ and the optimiser state
 unchanged (`optax.apply_if_finite`) and is counted in the record (`skipped`). Early

@@ -13,6 +13,9 @@ With `levels` L:
   scan (Griewank's recursive checkpointing with a fixed fan-out): the backward keeps
   about L · b carries at a time and runs L forward sweeps in all.
 
+`policy` (a `jax.checkpoint_policies` entry) applies to the checkpoint around each period,
+e.g. `save_only_these_names(...)` keeps named values (random draws) instead of recomputing them.
+
 Padding periods (when the segment sizes multiply to more than T) run the body and
 discard its result (the carry passes through unchanged); xs is padded by continuing its
 arithmetic progression, so `xs` must be a pytree of arrays whose leading axis is the
@@ -48,13 +51,14 @@ def _pad(x, total):
     return jnp.concatenate([x, extra.astype(x.dtype)])
 
 
-def checkpointed_scan(body, carry0, xs, levels: int = 1):
-    """lax.scan(body, carry0, xs) with `levels` of nested jax.checkpoint (module notes)."""
+def checkpointed_scan(body, carry0, xs, levels: int = 1, policy=None):
+    """lax.scan(body, carry0, xs) with `levels` of nested jax.checkpoint (module notes);
+    `policy` is the checkpoint policy of each period."""
     levels = int(levels)
     if levels <= 0:
         return jax.lax.scan(body, carry0, xs)
     if levels == 1:
-        return jax.lax.scan(jax.checkpoint(body), carry0, xs)
+        return jax.lax.scan(jax.checkpoint(body, policy=policy), carry0, xs)
     steps = jax.tree_util.tree_leaves(xs)[0].shape[0]
     sizes = segment_sizes(steps, levels)
     total = math.prod(sizes)
@@ -67,7 +71,7 @@ def checkpointed_scan(body, carry0, xs, levels: int = 1):
         keep = i < steps                                               # padding: carry passes through
         return jax.tree_util.tree_map(lambda a, b: jnp.where(keep, a, b), new, c), y
 
-    fn = jax.checkpoint(masked)
+    fn = jax.checkpoint(masked, policy=policy)
     for _ in sizes[:-1]:                                               # one checkpointed scan per level
         fn = jax.checkpoint(lambda c, x, inner=fn: jax.lax.scan(inner, c, x))
     # leading axes, outermost first: (sizes[-1], ..., sizes[0]) periods

@@ -68,9 +68,10 @@ def _body_bias(I_RB, M_A, v, vc, ac, wrench_ext, wet):
     """p = v ×* (I_RB v) + [v_r ×* (M_A v_r) − M_A a_flow] − f_ext."""
     bias = sp.force_cross(v, sp.matvec(I_RB, v)) - wrench_ext
     if wet:
-        v_r = jnp.concatenate([v[:3] - vc, v[3:]])
+        lin, ang = sp.halves(v)
+        v_r = jnp.concatenate([lin - vc, ang])
         # body-frame rate of the flow twist [R^T v_c; 0]:  −ω × (R^T v_c) + R^T v̇_c
-        a_flow = jnp.concatenate([-sp.cross(v[3:], vc) + ac, jnp.zeros_like(vc)])
+        a_flow = jnp.concatenate([-sp.cross(ang, vc) + ac, jnp.zeros_like(vc)])
         bias = bias + hydro.added_mass_force(M_A, v_r, a_flow)
     return bias
 
@@ -92,14 +93,16 @@ def _bodies(model: Model, state: State, current: Current | None):
     I_RB = sp.rigid_inertia(veh.mass, veh.com, veh.inertia)
     ext = hydro.restoring(veh.weight, veh.com, model.rho * g * veh.volume, veh.cob, k)
     if wet:
-        nu_r = jnp.concatenate([v[:3] - vc, v[3:]])
+        lin, ang = sp.halves(v)
+        nu_r = jnp.concatenate([lin - vc, ang])
         ext = ext + hydro.vehicle_damping(veh.damping_linear, veh.damping_quadratic, nu_r)
     zero6 = jnp.zeros_like(v)
     bodies = [_Body(R=R_IB, p=None, v=v, c=zero6, S=None, I=I_RB + veh.added_mass,
                     bias=_body_bias(I_RB, veh.added_mass, v, vc, ac, ext, wet), tau_f=None)]
 
+    qs, qds = (sp.parts(state.q), sp.parts(state.qd)) if model.n_joints else ((), ())
     for i in range(model.n_joints):
-        qi, qdi = state.q[i], state.qd[i]
+        qi, qdi = qs[i], qds[i]
         if model.joint_axes_z:       # revolute-z joint (every loaded model): S = e_6, cheaper
             S = None
             R = sp.matmul(arm.joint_R[i] * jnp.ones_like(R_IB), sp.rot_z(qi))
@@ -120,7 +123,8 @@ def _bodies(model: Model, state: State, current: Current | None):
         ext = hydro.restoring(arm.mass[i] * g, arm.com[i], model.rho * g * arm.volume[i], arm.cob[i], k)
         tau_f = arm.friction_viscous[i] * qdi
         if wet:
-            v_r = jnp.concatenate([v[:3] - vc, v[3:]])
+            lin, ang = sp.halves(v)
+            v_r = jnp.concatenate([lin - vc, ang])
             ext = ext + hydro.link_drag(arm.drag_linear[i], arm.drag_quadratic[i],
                                         arm.drag_quadratic_norm[i], arm.drag_point[i], v_r)
             tau_f = tau_f + arm.friction_coulomb[i] * jnp.tanh(qdi / model.coulomb_width)
@@ -186,17 +190,19 @@ def forward_dynamics(model: Model, state: State, tau, current: Current | None = 
     IA = [b.I for b in bodies]
     pA = [b.bias for b in bodies]
     U, D, u = [None] * (n + 1), [None] * (n + 1), [None] * (n + 1)
+    tau_v, tau_j = jnp.split(tau, [6])
+    tau_q = (None,) + (sp.parts(tau_j) if n else ())        # tau_q[i]: joint i's torque (1-based)
     for i in range(n, 0, -1):
         b = bodies[i]
         U[i] = _I_S(IA[i], b.S)                            # U = I^A S
         D[i] = _S_dot(b.S, U[i])                           # D = S^T U
-        u[i] = tau[5 + i] - b.tau_f - _S_dot(b.S, pA[i])   # u = τ − S^T p^A
+        u[i] = tau_q[i] - b.tau_f - _S_dot(b.S, pA[i])     # u = τ − S^T p^A
         Ia = IA[i] - sp.outer(U[i], U[i]) / D[i]           # I^a = I^A − U U^T / D
         pa = pA[i] + sp.matvec(Ia, b.c) + U[i] * (u[i] / D[i])[None]
         IA[i - 1] = IA[i - 1] + sp.inertia_to_parent(Ia, b.R, b.p)
         pA[i - 1] = pA[i - 1] + sp.force_to_parent(b.R, b.p, pa)
         IA[i - 1], pA[i - 1], U[i], D[i], u[i] = _barrier((IA[i - 1], pA[i - 1], U[i], D[i], u[i]))
-    a = sp.solve_spd(IA[0], tau[:6] - pA[0])               # a_0 = (I^A_0)^-1 (τ_v − p^A_0)
+    a = sp.solve_spd(IA[0], tau_v - pA[0])                 # a_0 = (I^A_0)^-1 (τ_v − p^A_0)
     out = [a]
     for i in range(1, n + 1):
         b = bodies[i]

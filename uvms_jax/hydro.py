@@ -50,7 +50,8 @@ def link_drag(drag_linear, drag_quadratic, drag_norm, point, v_r):
     v_d = v_r + ω × d is the relative velocity of the drag point;
     F = −(D_l ∘ v_d + D_q ∘ |v_d| ∘ v_d + c ‖v_d‖ v_d)   (Simurv: c = ½ ρ C_D · 1 m²)
     """
-    v_d = v_r[:3] + sp.cross(v_r[3:], point)
+    v, w = sp.halves(v_r)
+    v_d = v + sp.cross(w, point)
     F = -(drag_linear * v_d + drag_quadratic * jnp.abs(v_d) * v_d + drag_norm * safe_norm(v_d) * v_d)
     return point_force_wrench(F, point)
 
@@ -76,6 +77,6 @@ def coriolis(M, nu):
 def coriolis_matrix(M, nu):
     """Fossen's skew-symmetric C(ν) (6, 6, *b) of a 6x6 mass matrix M."""
     m = sp.matvec(M, nu)
-    S1, S2 = sp.skew(m[:3]), sp.skew(m[3:])
+    S1, S2 = (sp.skew(h) for h in sp.halves(m))
     Z = jnp.zeros_like(S1)
     return sp.block(Z, -S1, -S1, -S2)

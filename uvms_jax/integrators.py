@@ -30,8 +30,9 @@ def state_derivative(model: Model, state: State, tau, current: Current | None = 
     """ẋ as a `State`-shaped pytree (p -> ṗ, quat -> q̇uat, nu -> ν̇, q -> q̇, qd -> q̈)."""
     zd = forward_dynamics(model, state, tau, current)
     R = sp.quat_to_rot(state.quat)
-    return State(p=sp.matvec(R, state.nu[:3]), quat=sp.quat_rate(state.quat, state.nu[3:]),
-                 nu=zd[:6], q=state.qd, qd=zd[6:])
+    v, w = sp.halves(state.nu)
+    nu_dot, qdd = jnp.split(zd, [6])
+    return State(p=sp.matvec(R, v), quat=sp.quat_rate(state.quat, w), nu=nu_dot, q=state.qd, qd=qdd)
 
 
 def _axpy(h, dx: State, x: State) -> State:
@@ -43,7 +44,9 @@ def _chained_rk(model, state, tau, h, current, c, b):
 
         k_s = f(x + c_s h k_{s-1}),   x⁺ = x + h Σ b_s k_s
 
-    run as a `lax.scan` over the stages so the compiled program holds one copy of the
+    Up to two stages (Heun) are unrolled: XLA fuses across them (~10 % faster) and reverse
+    mode keeps no stacked per-stage residuals (each stacked residual is one more kernel per
+    period). More stages run as a `lax.scan`, so the compiled program holds one copy of the
     dynamics (compile time stays flat in the number of stages)."""
     dtype = state.nu.dtype
     cb = (jnp.asarray(c, dtype), jnp.asarray(b, dtype))
@@ -55,7 +58,7 @@ def _chained_rk(model, state, tau, h, current, c, b):
         return (_axpy(b_s, k, acc), k), None
 
     zero = jax.tree_util.tree_map(jnp.zeros_like, state)
-    (dx, _), _ = jax.lax.scan(stage, (zero, zero), cb)
+    (dx, _), _ = jax.lax.scan(stage, (zero, zero), cb, unroll=len(c) <= 2)
     out = _axpy(h, dx, state)
     return State(p=out.p, quat=sp.quat_normalize(out.quat), nu=out.nu, q=out.q, qd=out.qd)
 

@@ -228,5 +228,8 @@ def simulate(model: Model, controller: Controller, gains, nominal, scn: scenario
         return new, out
 
     xs = (jnp.arange(steps, dtype=jnp.int32), jnp.arange(steps, dtype=dtype) * dt)
-    final, traj = checkpointed_scan(body, carry0, xs, int(checkpoint))
+    # keep the measurement-noise draws of each period: rerunning the random generator in the
+    # backward pass costs more kernels than reading a few saved floats
+    keep_noise = jax.checkpoint_policies.save_only_these_names(scenarios.NOISE)
+    final, traj = checkpointed_scan(body, carry0, xs, int(checkpoint), policy=keep_noise)
     return metrics_final(final.acc, smooth=smooth, width_max=width_max), final, traj

@@ -41,10 +41,13 @@ import math
 
 import jax
 import jax.numpy as jnp
+from jax.ad_checkpoint import checkpoint_name
 
 from . import spatial as sp
 from .controllers.base import Reference
 from .types import Current, State, _pytree, static
+
+NOISE = "noise"          # checkpoint name of the measurement-noise draws (see `measure`)
 
 TWO_PI = 2.0 * math.pi
 N_JOINT_PARAMS = 6     # per-joint scenario arrays hold this many entries
@@ -360,9 +363,11 @@ def gm_step(dist: Disturbance, x, key, dt):
 
 def measure(state: State, dist: Disturbance, key) -> State:
     """The measured state: white Gaussian noise on p, ν, q, q̇ and a small body rotation
-    exp(σ n) on the attitude (quat ⊗ exp(σ_att ∘ n)). Zero σ returns the state exactly."""
+    exp(σ n) on the attitude (quat ⊗ exp(σ_att ∘ n)). Zero σ returns the state exactly.
+    The draws n are named "noise" (`jax.ad_checkpoint.checkpoint_name`) so that a
+    checkpoint policy can keep them rather than rerun the random generator."""
     k = jax.random.split(key, 5)
-    nrm = lambda kk, x: jax.random.normal(kk, jnp.shape(x), x.dtype)
+    nrm = lambda kk, x: checkpoint_name(jax.random.normal(kk, jnp.shape(x), x.dtype), NOISE)
     sh = lambda s, x: jnp.reshape(s, jnp.shape(s) + (1,) * (x.ndim - jnp.ndim(s)))
     quat = sp.quat_multiply(state.quat, sp.quat_exp(sh(dist.noise_att, state.p) * nrm(k[1], state.p)))
     return State(p=state.p + sh(dist.noise_p, state.p) * nrm(k[0], state.p), quat=quat,

@@ -9,6 +9,14 @@ a few fused elementwise loops over the batch, which is what makes thousands of
 plant steps per millisecond possible. With no trailing axes the same code is the
 plain single-sample maths (the public contract), and ``jax.vmap`` works on it too.
 
+Built for reverse mode too: components are taken with `parts` (one `lax.split`) rather
+than by indexing, and products are formed component by component (no broadcasting). The
+values are the same, but the backward pass transposes a split into one concatenate, where
+indexing each component transposes into one zero-padded full-size array per component
+(36 kernels for a 6x6 inertia), and a broadcast into a reduction. With the unrolled Heun
+stages this took a 50 s S2 mission at 8 seeds on the 2-core CPU from 1.72 s to 0.89 s
+forward and from 12.6 s to 5.2 s for its gradient (benchmarks/tune_cost.py).
+
 Conventions: quaternions are scalar first ``[w, x, y, z]`` and map body to
 inertial; Euler angles are ``R = Rz(psi) Ry(theta) Rx(phi)``; spatial vectors are
 in Fossen order, linear part first: motion ``[v; omega]``, force ``[F; M]``.
@@ -17,43 +25,63 @@ in Fossen order, linear part first: motion ``[v; omega]``, force ``[F; M]``.
 from __future__ import annotations
 
 import jax.numpy as jnp
+from jax import lax
+
+
+def parts(x, axis=0):
+    """Components of x along `axis` as a tuple, that axis removed: (x[0], x[1], ...) for
+    axis 0, (x[:, 0], x[:, 1], ...) for axis 1; one `lax.split` (module notes)."""
+    x = jnp.asarray(x)
+    return tuple(jnp.squeeze(c, axis) for c in lax.split(x, (1,) * x.shape[axis], axis=axis))
+
+
+def halves(v):
+    """(v[:3], v[3:]) of a spatial vector (6, *b) (or the row blocks of a 6 x k matrix), one split."""
+    v = jnp.asarray(v)
+    return tuple(lax.split(v, (3, v.shape[0] - 3), axis=0))
 
 
 # --- vectors and 3x3 matrices ------------------------------------------------
 
 def dot(a, b):
     """a . b for (k, *b) vectors -> (*b)."""
-    return sum(a[i] * b[i] for i in range(a.shape[0]))
+    return sum(x * y for x, y in zip(parts(a), parts(b)))
 
 
 def cross(a, b):
     """a x b for (3, *b) vectors."""
-    return jnp.stack([a[1] * b[2] - a[2] * b[1],
-                      a[2] * b[0] - a[0] * b[2],
-                      a[0] * b[1] - a[1] * b[0]])
+    (a0, a1, a2), (b0, b1, b2) = parts(a), parts(b)
+    return jnp.stack([a1 * b2 - a2 * b1,
+                      a2 * b0 - a0 * b2,
+                      a0 * b1 - a1 * b0])
 
 
 def skew(a):
     """S(a), so that S(a) b = a x b; (3, *b) -> (3, 3, *b)."""
-    z = jnp.zeros_like(a[0])
-    return jnp.stack([jnp.stack([z, -a[2], a[1]]),
-                      jnp.stack([a[2], z, -a[0]]),
-                      jnp.stack([-a[1], a[0], z])])
+    a0, a1, a2 = parts(a)
+    z = jnp.zeros_like(a0)
+    return jnp.stack([jnp.stack([z, -a2, a1]),
+                      jnp.stack([a2, z, -a0]),
+                      jnp.stack([-a1, a0, z])])
 
 
 def matvec(A, x):
     """A x for A (m, k, *b), x (k, *b) -> (m, *b)."""
-    return sum(A[:, j] * x[j][None] for j in range(A.shape[1]))
+    xs = parts(x)
+    return jnp.stack([sum(a * xj for a, xj in zip(parts(row), xs)) for row in parts(A)])
 
 
 def matTvec(A, x):
     """A^T x for A (k, m, *b), x (k, *b) -> (m, *b)."""
-    return sum(A[j] * x[j][None] for j in range(A.shape[0]))
+    xs = parts(x)
+    return jnp.stack([sum(a * xj for a, xj in zip(parts(col), xs)) for col in parts(A, 1)])
 
 
 def matmul(A, B):
     """A B for A (m, k, *b), B (k, n, *b) -> (m, n, *b)."""
-    return sum(A[:, j][:, None] * B[j][None] for j in range(A.shape[1]))
+    cols = [parts(c) for c in parts(B, 1)]
+    return jnp.stack([jnp.stack([sum(a * b for a, b in zip(parts(row), col)) for col in cols])
+                      for row in parts(A)])
 
 
 def transpose(A):
@@ -63,13 +91,14 @@ def transpose(A):
 
 def outer(a, b):
     """a b^T for a (m, *b), b (n, *b) -> (m, n, *b)."""
-    return a[:, None] * b[None]
+    bs = parts(b)
+    return jnp.stack([jnp.stack([ai * bj for bj in bs]) for ai in parts(a)])
 
 
 def eye_like(x, n):
     """Identity (n, n, *b) with the dtype and trailing shape of x[0]."""
-    one = jnp.ones_like(x[0])
-    z = jnp.zeros_like(x[0])
+    one = jnp.ones(x.shape[1:], x.dtype)
+    z = jnp.zeros(x.shape[1:], x.dtype)
     return jnp.stack([jnp.stack([one if i == j else z for j in range(n)]) for i in range(n)])
 
 
@@ -86,7 +115,7 @@ def axis_angle(axis, angle):
     by entry (the products a_i a_j depend on the model only and are hoisted by XLA)."""
     s, c = jnp.sin(angle), jnp.cos(angle)
     t = 1.0 - c
-    x, y, z = axis[0], axis[1], axis[2]
+    x, y, z = parts(axis)
     return jnp.stack([
         jnp.stack([c + x * x * t, x * y * t - z * s, x * z * t + y * s]),
         jnp.stack([x * y * t + z * s, c + y * y * t, y * z * t - x * s]),
@@ -111,12 +140,13 @@ def rot_z(a):
 
 def rpy_to_rot(rpy):
     """URDF / Fossen zyx Euler: R = Rz(yaw) Ry(pitch) Rx(roll); rpy (3, *b)."""
-    return matmul(rot_z(rpy[2]), matmul(rot_y(rpy[1]), rot_x(rpy[0])))
+    roll, pitch, yaw = parts(rpy)
+    return matmul(rot_z(yaw), matmul(rot_y(pitch), rot_x(roll)))
 
 
 def quat_to_rot(quat):
     """Body-to-inertial rotation from a unit quaternion [w, x, y, z] (4, *b) -> (3, 3, *b)."""
-    w, x, y, z = quat[0], quat[1], quat[2], quat[3]
+    w, x, y, z = parts(quat)
     return jnp.stack([
         jnp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)]),
         jnp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)]),
@@ -126,17 +156,22 @@ def quat_to_rot(quat):
 
 def quat_multiply(a, b):
     """Hamilton product a ⊗ b of scalar-first quaternions (4, *b)."""
-    aw, av = a[0], a[1:]
-    bw, bv = b[0], b[1:]
-    w = aw * bw - dot(av, bv)
-    v = aw * bv + bw * av + cross(av, bv)
-    return jnp.concatenate([w[None], v])
+    aw, ax, ay, az = parts(a)
+    bw, bx, by, bz = parts(b)
+    return jnp.stack([aw * bw - ax * bx - ay * by - az * bz,
+                      aw * bx + bw * ax + ay * bz - az * by,
+                      aw * by + bw * ay + az * bx - ax * bz,
+                      aw * bz + bw * az + ax * by - ay * bx])
 
 
 def quat_rate(quat, omega):
     """q̇ = ½ q ⊗ [0, ω] for body angular velocity ω (3, *b)."""
-    zero = jnp.zeros_like(omega[:1])
-    return 0.5 * quat_multiply(quat, jnp.concatenate([zero, omega]))
+    w, x, y, z = parts(quat)
+    p, q, r = parts(omega)
+    return 0.5 * jnp.stack([-x * p - y * q - z * r,
+                            w * p + y * r - z * q,
+                            w * q + z * p - x * r,
+                            w * r + x * q - y * p])
 
 
 def quat_exp(phi):
@@ -157,7 +192,7 @@ def quat_normalize(quat):
 
 def euler_to_quat(rpy):
     """[phi, theta, psi] (zyx Euler) -> unit quaternion [w, x, y, z]."""
-    hr, hp, hy = 0.5 * rpy[0], 0.5 * rpy[1], 0.5 * rpy[2]
+    hr, hp, hy = (0.5 * a for a in parts(rpy))
     cr, sr, cp, sp, cy, sy = jnp.cos(hr), jnp.sin(hr), jnp.cos(hp), jnp.sin(hp), jnp.cos(hy), jnp.sin(hy)
     return jnp.stack([cr * cp * cy + sr * sp * sy,
                       sr * cp * cy - cr * sp * sy,
@@ -167,7 +202,7 @@ def euler_to_quat(rpy):
 
 def quat_to_euler(quat):
     """Unit quaternion -> [phi, theta, psi] (zyx Euler, theta in [-pi/2, pi/2])."""
-    w, x, y, z = quat[0], quat[1], quat[2], quat[3]
+    w, x, y, z = parts(quat)
     phi = jnp.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
     theta = jnp.arcsin(jnp.clip(2 * (w * y - z * x), -1.0, 1.0))
     psi = jnp.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
@@ -178,8 +213,9 @@ def quat_to_euler(quat):
 
 def motion_cross(v, m):
     """v ×_m m for motion vectors (6, *b): [ω × m_v + v × m_ω; ω × m_ω]."""
-    lin, ang = v[:3], v[3:]
-    return jnp.concatenate([cross(ang, m[:3]) + cross(lin, m[3:]), cross(ang, m[3:])])
+    lin, ang = halves(v)
+    m_v, m_w = halves(m)
+    return jnp.concatenate([cross(ang, m_v) + cross(lin, m_w), cross(ang, m_w)])
 
 
 def force_cross(v, f):
@@ -187,8 +223,9 @@ def force_cross(v, f):
 
     With f = M v this is Fossen's Kirchhoff-form Coriolis C(v) v for any mass matrix M.
     """
-    lin, ang = v[:3], v[3:]
-    return jnp.concatenate([cross(ang, f[:3]), cross(ang, f[3:]) + cross(lin, f[:3])])
+    lin, ang = halves(v)
+    F, M = halves(f)
+    return jnp.concatenate([cross(ang, F), cross(ang, M) + cross(lin, F)])
 
 
 def rigid_inertia(mass, com, inertia_com):
@@ -209,7 +246,9 @@ def inertia_to_parent(I, R, p):
     Equal to X^T I X with X = [[R^T, -R^T S(p)], [0, R^T]] (parent motion -> child
     motion), computed blockwise: rotate, then shift the reference point by p.
     """
-    A, Bc, C = I[:3, :3], I[:3, 3:], I[3:, 3:]
+    top, bottom = halves(I)
+    A, Bc = lax.split(top, (3, 3), axis=1)
+    _, C = lax.split(bottom, (3, 3), axis=1)
     Rt = transpose(R)
     A1 = matmul(R, matmul(A, Rt))
     B1 = matmul(R, matmul(Bc, Rt))
@@ -224,26 +263,30 @@ def inertia_to_parent(I, R, p):
 
 def motion_to_child(R, p, m):
     """Parent-coordinates motion vector -> child coordinates: [R^T (v + ω × p); R^T ω]."""
-    return jnp.concatenate([matTvec(R, m[:3] + cross(m[3:], p)), matTvec(R, m[3:])])
+    v, w = halves(m)
+    return jnp.concatenate([matTvec(R, v + cross(w, p)), matTvec(R, w)])
 
 
 def force_to_parent(R, p, f):
     """Child-coordinates force -> parent coordinates: [R F; p × (R F) + R M]."""
-    F = matvec(R, f[:3])
-    return jnp.concatenate([F, cross(p, F) + matvec(R, f[3:])])
+    f_lin, f_ang = halves(f)
+    F = matvec(R, f_lin)
+    return jnp.concatenate([F, cross(p, F) + matvec(R, f_ang)])
 
 
 def solve_spd(A, b):
     """Solve A x = b for a small symmetric positive-definite A (k, k, *b) by an unrolled
     Cholesky factorisation (elementwise over the batch)."""
     k = A.shape[0]
+    A = [parts(row) for row in parts(A)]
+    b = parts(b)
     L = [[None] * k for _ in range(k)]
     for j in range(k):
-        s = A[j, j] - sum(L[j][m] * L[j][m] for m in range(j))
+        s = A[j][j] - sum(L[j][m] * L[j][m] for m in range(j))
         L[j][j] = jnp.sqrt(s)
         inv = 1.0 / L[j][j]
         for i in range(j + 1, k):
-            L[i][j] = (A[i, j] - sum(L[i][m] * L[j][m] for m in range(j))) * inv
+            L[i][j] = (A[i][j] - sum(L[i][m] * L[j][m] for m in range(j))) * inv
     y = [None] * k
     for i in range(k):
         y[i] = (b[i] - sum(L[i][m] * y[m] for m in range(i))) / L[i][i]
