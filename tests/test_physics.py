@@ -6,7 +6,8 @@
 * Energy: never grows in damped free motion; conserved to integrator accuracy without
   dissipation (20 s, RK4 at dt 0.01 and 0.005).
 * Vehicle quadratic damping and the whole-body dissipation are dissipative.
-* M ζ̇ + h = τ for the ABA forward dynamics, with a current.
+* M ζ̇ + h = τ for the ABA forward dynamics, with a current; its implicit-function
+  derivatives (custom_jvp) equal automatic differentiation of the ABA, forward and reverse.
 * A body drifting with the water feels no drag.
 * Forward kinematics (link poses, COMs/COBs, end effector) against a NumPy chain.
 
@@ -421,3 +422,38 @@ def test_moving_with_the_current_feels_no_drag(model):
     # not vacuous: the same motion in still water is damped
     h_still = np.asarray(U.bias_forces(mb, moving, still()))
     assert np.max(np.abs(h_still - h_rest)) > 1e3 * REL_IDENTITY * np.max(np.abs(h_rest))
+
+
+def test_forward_dynamics_derivatives_match_the_aba(model):
+    """The implicit-function derivatives of forward_dynamics (custom_jvp: dζ̇ = M⁻¹ (dτ −
+    ∂RNEA/∂bodies · dbodies)) equal plain automatic differentiation of the ABA, in forward
+    (jvp) and reverse (vjp) mode, along random directions of the state, τ and the current."""
+    from uvms_jax import dynamics
+    rng = np.random.default_rng(11)
+    s = random_states(rng, model.n_joints)
+    cur = random_current(rng)
+    mb = U.broadcast_model(model, 1)
+    tau = jnp.asarray(rng.normal(size=(model.nv, B)) * 200.0)
+
+    def ours(s, tau, cur):
+        return U.forward_dynamics(mb, s, tau, cur)
+
+    def plain(s, tau, cur):                       # the ABA itself, differentiated by JAX
+        bodies = [dataclasses.replace(b, v=None) for b in dynamics._bodies(mb, s, cur)]
+        return dynamics._aba(bodies, tau)[0]
+
+    primals = (s, tau, cur)
+    direction = jax.tree_util.tree_map(lambda x: jnp.asarray(rng.normal(size=x.shape)), primals)
+    z, dz = jax.jvp(ours, primals, direction)
+    z0, dz0 = jax.jvp(plain, primals, direction)
+    assert rel_err(z, z0) == 0.0                  # same primal code
+    assert rel_err(dz, dz0) < REL_IDENTITY
+    w = jnp.asarray(rng.normal(size=z.shape))
+    grads = jax.vjp(ours, *primals)[1](w)
+    grads0 = jax.vjp(plain, *primals)[1](w)
+    for g, g0 in zip(jax.tree_util.tree_leaves(grads), jax.tree_util.tree_leaves(grads0)):
+        assert rel_err(g, g0, scale=np.max(np.abs(np.asarray(g0))) + 1e-12) < REL_IDENTITY
+    # τ alone (the state held fixed: its tangents are symbolic zeros inside the rule)
+    dz_tau = jax.jvp(lambda t: ours(s, t, cur), (tau,), (direction[1],))[1]
+    dz_tau0 = jax.jvp(lambda t: plain(s, t, cur), (tau,), (direction[1],))[1]
+    assert rel_err(dz_tau, dz_tau0) < REL_IDENTITY

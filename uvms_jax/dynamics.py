@@ -14,23 +14,37 @@ Algorithms: RNEA (inverse dynamics, bias forces), CRBA (mass matrix) and the
 articulated-body algorithm ABA (forward dynamics, O(n), no global solve). All
 functions follow the leading-component layout of `spatial` and work with or
 without trailing batch axes.
+
+Derivatives of the forward dynamics (a `jax.custom_jvp`) come from the implicit-function
+theorem on RNEA(bodies, ζ̇) = τ instead of differentiating the ABA:
+
+    dζ̇ = M⁻¹ (dτ − ∂RNEA/∂bodies · dbodies)      (ζ̇ held at its value)
+
+M⁻¹ is applied by the ABA's own force passes, reusing its articulated inertias. The
+tangent map then holds RNEA's 6-vector algebra instead of the ABA's 6x6 inertia
+updates, so its transpose (reverse mode) costs much less; values are unchanged.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
+from jax.custom_derivatives import SymbolicZero
 
 from . import hydro
 from . import spatial as sp
 from .types import Current, Model, State
 
 
+@jax.tree_util.register_dataclass
 @dataclass
 class _Body:
-    """Per-body kinematics and inertia of one evaluation (not a pytree; lives inside one call)."""
+    """Per-body kinematics and inertia of one evaluation (a pytree: `_forward` differentiates
+    through it; absent entries are None)."""
     R: object        # (3, 3) parent -> this frame rotation (vehicle: inertial -> body)
     p: object        # (3,) this origin in parent coordinates (vehicle: unused)
     v: object        # (6,) twist in body coordinates
@@ -133,21 +147,28 @@ def _bodies(model: Model, state: State, current: Current | None):
     return bodies
 
 
-def inverse_dynamics(model: Model, state: State, zeta_dot, current: Current | None = None):
-    """RNEA: τ = M ζ̇ + h for a given ζ̇ (6 + n, *b) -> (6 + n, *b)."""
-    bodies = _bodies(model, state, current)
-    a = [zeta_dot[:6]]
-    f = [sp.matvec(bodies[0].I, a[0]) + bodies[0].bias]
+def _rnea(bodies, zeta_dot):
+    """RNEA over given bodies: τ = M ζ̇ + h, ζ̇ (6 + n, *b) -> (6 + n, *b)."""
+    n = len(bodies) - 1
+    a0, a_j = jnp.split(zeta_dot, [6])
+    qdd = (None,) + (sp.parts(a_j) if n else ())            # qdd[i]: joint i's acceleration
+    a = [a0]
+    f = [sp.matvec(bodies[0].I, a0) + bodies[0].bias]        # f_0 = I_0 a_0 + p_0
     for i, b in enumerate(bodies[1:], start=1):
-        ai = sp.motion_to_child(b.R, b.p, a[-1]) + _S_times(b.S, zeta_dot[5 + i], a[-1]) + b.c
+        ai = sp.motion_to_child(b.R, b.p, a[-1]) + _S_times(b.S, qdd[i], a[-1]) + b.c   # a_i = X a_λ + S q̈ + c
         a.append(ai)
-        f.append(sp.matvec(b.I, ai) + b.bias)
-    tau_q = [None] * model.n_joints
-    for i in range(model.n_joints, 0, -1):
+        f.append(sp.matvec(b.I, ai) + b.bias)                # f_i = I_i a_i + p_i
+    tau_q = [None] * n
+    for i in range(n, 0, -1):
         b = bodies[i]
-        tau_q[i - 1] = _S_dot(b.S, f[i]) + b.tau_f
+        tau_q[i - 1] = _S_dot(b.S, f[i]) + b.tau_f           # τ_i = Sᵀ f_i + τ_f
         f[i - 1] = f[i - 1] + sp.force_to_parent(b.R, b.p, f[i])
     return jnp.concatenate([f[0]] + [t[None] for t in tau_q])
+
+
+def inverse_dynamics(model: Model, state: State, zeta_dot, current: Current | None = None):
+    """RNEA: τ = M ζ̇ + h for a given ζ̇ (6 + n, *b) -> (6 + n, *b)."""
+    return _rnea(_bodies(model, state, current), zeta_dot)
 
 
 def bias_forces(model: Model, state: State, current: Current | None = None):
@@ -183,31 +204,95 @@ def mass_matrix(model: Model, state: State):
     return jnp.stack([jnp.stack([jnp.broadcast_to(x, shape) for x in row]) for row in M])
 
 
-def forward_dynamics(model: Model, state: State, tau, current: Current | None = None):
-    """ABA: ζ̇ = M⁻¹ (τ − h), τ (6 + n, *b) applied as given -> ζ̇ (6 + n, *b)."""
-    bodies = _bodies(model, state, current)
-    n = model.n_joints
-    IA = [b.I for b in bodies]
-    pA = [b.bias for b in bodies]
-    U, D, u = [None] * (n + 1), [None] * (n + 1), [None] * (n + 1)
+def _aba(bodies, tau, art=None):
+    """ABA passes 2–3 over given bodies.
+
+    art None: the full ABA, ζ̇ = M⁻¹ (τ − h); returns (ζ̇, art) with art = (I^A_0, U, D),
+    the articulated inertias that M⁻¹ needs. art given (from a call at the same bodies):
+    the linear solve ζ̇ = M⁻¹ τ (bias forces, velocity products and friction dropped),
+    reusing them. τ (6 + n, *b) -> ζ̇ (6 + n, *b).
+    """
+    n = len(bodies) - 1
+    linear = art is not None
+    if linear:
+        IA0, U, D = art
+    else:
+        IA = [b.I for b in bodies]
+        U, D = [None] * (n + 1), [None] * (n + 1)
+    pA = [None if linear else b.bias for b in bodies]      # None: zero (linear solve)
     tau_v, tau_j = jnp.split(tau, [6])
     tau_q = (None,) + (sp.parts(tau_j) if n else ())        # tau_q[i]: joint i's torque (1-based)
+    u = [None] * (n + 1)
     for i in range(n, 0, -1):
         b = bodies[i]
-        U[i] = _I_S(IA[i], b.S)                            # U = I^A S
-        D[i] = _S_dot(b.S, U[i])                           # D = S^T U
-        u[i] = tau_q[i] - b.tau_f - _S_dot(b.S, pA[i])     # u = τ − S^T p^A
-        Ia = IA[i] - sp.outer(U[i], U[i]) / D[i]           # I^a = I^A − U U^T / D
-        pa = pA[i] + sp.matvec(Ia, b.c) + U[i] * (u[i] / D[i])[None]
-        IA[i - 1] = IA[i - 1] + sp.inertia_to_parent(Ia, b.R, b.p)
-        pA[i - 1] = pA[i - 1] + sp.force_to_parent(b.R, b.p, pa)
-        IA[i - 1], pA[i - 1], U[i], D[i], u[i] = _barrier((IA[i - 1], pA[i - 1], U[i], D[i], u[i]))
-    a = sp.solve_spd(IA[0], tau_v - pA[0])                 # a_0 = (I^A_0)^-1 (τ_v − p^A_0)
+        if not linear:
+            U[i] = _I_S(IA[i], b.S)                        # U = I^A S
+            D[i] = _S_dot(b.S, U[i])                       # D = S^T U
+            Ia = IA[i] - sp.outer(U[i], U[i]) / D[i]       # I^a = I^A − U U^T / D
+            IA[i - 1] = IA[i - 1] + sp.inertia_to_parent(Ia, b.R, b.p)
+        u[i] = tau_q[i]                                    # u = τ − τ_f − S^T p^A
+        if not linear:
+            u[i] = u[i] - b.tau_f
+        if pA[i] is not None:
+            u[i] = u[i] - _S_dot(b.S, pA[i])
+        pa = U[i] * (u[i] / D[i])[None]                    # p^a = p^A + I^a c + U u / D
+        if not linear:
+            pa = pa + pA[i] + sp.matvec(Ia, b.c)
+        elif pA[i] is not None:
+            pa = pa + pA[i]
+        up = sp.force_to_parent(b.R, b.p, pa)
+        pA[i - 1] = up if pA[i - 1] is None else pA[i - 1] + up
+        if linear:
+            pA[i - 1], u[i] = _barrier((pA[i - 1], u[i]))
+        else:
+            IA[i - 1], pA[i - 1], U[i], D[i], u[i] = _barrier((IA[i - 1], pA[i - 1], U[i], D[i], u[i]))
+    if not linear:
+        IA0 = IA[0]
+    a = sp.solve_spd(IA0, tau_v if pA[0] is None else tau_v - pA[0])   # a_0 = (I^A_0)^-1 (τ_v − p^A_0)
     out = [a]
     for i in range(1, n + 1):
         b = bodies[i]
-        a_p = sp.motion_to_child(b.R, b.p, a) + b.c
-        qdd = (u[i] - sp.dot(U[i], a_p)) / D[i]
+        a_p = sp.motion_to_child(b.R, b.p, a)              # a' = X a_λ + c
+        if not linear:
+            a_p = a_p + b.c
+        qdd = (u[i] - sp.dot(U[i], a_p)) / D[i]            # q̈ = (u − U^T a') / D
         a, qdd = _barrier((a_p + _S_times(b.S, qdd, a_p), qdd))
         out.append(qdd[None])
-    return jnp.concatenate(out)
+    return jnp.concatenate(out), (IA0, U, D)
+
+
+@jax.custom_jvp
+def _forward(bodies, tau):
+    """ζ̇ = M⁻¹ (τ − h) over given bodies (ABA), differentiated by `_forward_jvp`."""
+    return _aba(bodies, tau)[0]
+
+
+@functools.partial(_forward.defjvp, symbolic_zeros=True)
+def _forward_jvp(primals, tangents):
+    """Implicit-function theorem on RNEA(bodies, ζ̇) = τ:
+    dζ̇ = M⁻¹ (dτ − ∂RNEA/∂bodies · dbodies), M⁻¹ by the ABA's force passes (module notes)."""
+    bodies, tau = primals
+    d_bodies, d_tau = tangents
+    zd, art = _aba(bodies, tau)
+    leaves, tree = jax.tree_util.tree_flatten(bodies)
+    d_leaves = tree.flatten_up_to(d_bodies)
+    live = [i for i, t in enumerate(d_leaves) if not isinstance(t, SymbolicZero)]
+    rhs = None if isinstance(d_tau, SymbolicZero) else d_tau
+    if live:
+        def rnea_of(*xs):                                  # RNEA at ζ̇ = zd, varying the live leaves
+            ls = list(leaves)
+            for i, x in zip(live, xs):
+                ls[i] = x
+            return _rnea(tree.unflatten(ls), zd)
+        _, d_rnea = jax.jvp(rnea_of, tuple(leaves[i] for i in live), tuple(d_leaves[i] for i in live))
+        rhs = -d_rnea if rhs is None else rhs - d_rnea
+    if rhs is None:
+        return zd, jnp.zeros_like(zd)
+    return zd, _aba(bodies, rhs, art)[0]
+
+
+def forward_dynamics(model: Model, state: State, tau, current: Current | None = None):
+    """ABA: ζ̇ = M⁻¹ (τ − h), τ (6 + n, *b) applied as given -> ζ̇ (6 + n, *b).
+    Derivatives by the implicit-function theorem (module notes)."""
+    bodies = [dataclasses.replace(b, v=None) for b in _bodies(model, state, current)]   # twists: in bias, c
+    return _forward(bodies, tau)
