@@ -11,8 +11,10 @@ period, so the backward pass keeps only the scan carry per step and recomputes t
 (memory T × carry instead of T × every intermediate); L ≥ 2 nests segments (about
 L·T^(1/L) carries, one more forward sweep per level); 0 keeps everything. Each period
 keeps its measurement-noise draws (a checkpoint policy) instead of rerunning the random
-generator. At 50 s on the 2-core CPU one level costs ~6× the loss-only forward pass in
-time and ~130× in memory, three levels ~10× and ~3.5× (benchmarks/tune_cost.py).
+generator, and the forward dynamics are differentiated by the implicit-function theorem
+on RNEA (`uvms_jax.dynamics`), not through the ABA. At 50 s on the 2-core CPU one level
+costs ~4.9× the loss-only forward pass in time and ~130× in memory, three levels ~7.3× and
+~3.3× (benchmarks/tune_cost.py).
 "forward": P Jacobian-vector products (one per parameter, vmapped, `jax.jvp`) — no
 stored trajectory at all; cheaper than reverse only for a handful of parameters (tied
 gains).
