@@ -7,8 +7,11 @@
     uvms tune          gradient tuning under the stability condition: gains.toml, history, report
     uvms bench         plant throughput and compile time vs a NumPy + Pinocchio loop
     uvms export-urdf   the model as URDF with hydrodynamic parameters
+    uvms cache         the persistent compilation cache: info | clear
 
-Input errors exit with status 2 and one line on standard error, never a traceback.
+Compiled programs are kept on disk (~/.cache/uvms-jax, or $XDG_CACHE_HOME/uvms-jax, or
+$JAX_COMPILATION_CACHE_DIR), so a second run of a command skips compilation; --no-cache
+or UVMS_NO_CACHE=1 turns that off. Input errors exit with status 2 and one line on standard error, never a traceback.
 """
 
 from __future__ import annotations
@@ -47,6 +50,8 @@ def _common(p: argparse.ArgumentParser, model=True):
     p.add_argument("--x64", action="store_true", help="run in float64 (validation path; default float32)")
     p.add_argument("--out", default=None, metavar="DIR", help="output directory")
     p.add_argument("--quiet", action="store_true", help="print only errors")
+    p.add_argument("--no-cache", action="store_true",
+                   help="do not use the persistent compilation cache (also UVMS_NO_CACHE=1)")
 
 
 def _mission_flags(p: argparse.ArgumentParser):
@@ -152,6 +157,13 @@ def build_parser() -> argparse.ArgumentParser:
                                    "go in <uvms:...> extension elements that other parsers ignore.")
     _common(e)
     e.add_argument("--no-hydro", action="store_true", help="omit the hydrodynamic extension elements")
+
+    c = sub.add_parser("cache", help="the persistent compilation cache: info | clear",
+                       description="Compiled programs are kept on disk so that a second run skips "
+                                   "compilation. Directory: $JAX_COMPILATION_CACHE_DIR if set, else "
+                                   "$XDG_CACHE_HOME/uvms-jax (default ~/.cache/uvms-jax). 'info' prints "
+                                   "the directory, entry count and size; 'clear' deletes the entries.")
+    c.add_argument("action", choices=("info", "clear"), help="info | clear")
     return p
 
 
@@ -189,6 +201,11 @@ def main(argv=None) -> int:
                 raise UsageError("--distributed needs all of --coordinator, --num-processes, --process-id, or none")
             from .devices import initialize_distributed
             initialize_distributed(args.coordinator, args.num_processes, args.process_id)
+        if args.command == "cache":
+            from .cache import run_command
+            return run_command(args)
+        from .cache import configure
+        configure(getattr(args, "no_cache", False))
         if args.x64:
             import jax
             jax.config.update("jax_enable_x64", True)

@@ -49,7 +49,8 @@ def run(args) -> int:
     np.savez(out / "trajectory.npz", t=tr.t, p=tr.p, quat=tr.quat, euler=tr.euler, nu=tr.nu, q=tr.q, qd=tr.qd,
              ref_p=tr.ref_p, ref_euler=tr.ref_euler, ref_q=tr.ref_q, tip_p=tr.tip_p, e_pose=tr.e_pose,
              current=tr.current, tau_cmd=tr.tau_cmd, tau_applied=tr.tau_applied, **ctrl)
-    theta_true = np.asarray(jax.vmap(lambda q: common.system_restoring_params(mission.model, q))(jnp.asarray(tr.q)))
+    theta_true = np.asarray(jax.jit(jax.vmap(common.system_restoring_params, in_axes=(None, 0)))(
+        mission.model, jnp.asarray(tr.q)))                 # one compiled program, not eager ops
     write_manifest(out, args, {"steps": int(mission.scenario.steps), "wall_s": wall,
                                "model": mission.model.name})
     _plots(out, tr, mission, theta_true, args)

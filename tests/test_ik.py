@@ -36,3 +36,29 @@ def test_ik_reference_tracks_tip_and_holds_attitude():
     assert float(jnp.abs(nu[:, 3:]).max()) < 1e-9
     # both the vehicle and the arm take part in the motion (weighted pseudo-inverse)
     assert float(jnp.abs(p_dot).max()) > 1e-3
+
+
+def test_tip_jacobian_equals_the_body_jacobian_construction():
+    """The geometric tip Jacobian equals I_R_n [I, −S(tool_p)] J_n from the link body
+    Jacobians (an independent construction), and its columns are ∂ṗ_tip/∂ζ."""
+    from uvms_jax import spatial as sp
+    m = u.load_preset()
+    rng = np.random.default_rng(3)
+    quat = rng.normal(size=4)
+    x = u.State.make(p=rng.normal(size=3), quat=quat / np.linalg.norm(quat), nu=np.zeros(6),
+                     q=rng.normal(size=m.n_joints), qd=np.zeros(m.n_joints))
+    p_tip, J = ik._tip_jacobian(m, x)
+    R_list, p_list = kinematics.link_poses(m, x)
+    J_n = kinematics.link_jacobians(m, x)[-1]
+    lin = J_n[:3] - sp.matmul(sp.skew(m.arm.tool_p), J_n[3:])
+    ref = np.asarray(R_list[-1]) @ np.asarray(lin)
+    np.testing.assert_allclose(np.asarray(J), ref, atol=1e-12)
+    # ṗ_tip along a random ζ: the time derivative of the tip position (forward difference)
+    zeta = rng.normal(size=m.nv)
+    h = 1e-6
+    R = np.asarray(sp.quat_to_rot(x.quat))
+    quat_h = sp.quat_normalize(sp.quat_multiply(x.quat, sp.quat_exp(h * jnp.asarray(zeta[3:6]))))
+    x2 = u.State.make(p=np.asarray(x.p) + h * R @ zeta[:3], quat=np.asarray(quat_h), nu=np.zeros(6),
+                      q=np.asarray(x.q) + h * zeta[6:], qd=np.zeros(m.n_joints))
+    fd = (np.asarray(kinematics.end_effector_pose(m, x2)[1]) - np.asarray(p_tip)) / h
+    np.testing.assert_allclose(np.asarray(J) @ zeta, fd, rtol=1e-4, atol=1e-5)

@@ -61,15 +61,23 @@ class IKState:
 
 
 def _tip_jacobian(model, x: State):
-    """Inertial tip position p_tip (3,) and J_tip (3, 6 + n) with ṗ_tip = J_tip ζ."""
+    """Inertial tip position p_tip (3,) and J_tip (3, 6 + n) with ṗ_tip = J_tip ζ, by the
+    geometric Jacobian (O(n), one pass over the link poses):
+
+        ṗ_tip = R_IB ν_1 + (R_IB ω) × (p_tip − p) + Σ_i (R_i a_i q̇_i) × (p_tip − p_i)
+
+    (joint i turns about a_i through the origin p_i of link i's frame, R_i = I_R_i)."""
     R_list, p_list = kinematics.link_poses(model, x)
-    J_n = kinematics.link_jacobians(model, x)[-1]                # (6, nv) in link-n coordinates
     tool_p = model.arm.tool_p * jnp.ones_like(x.p)
-    # v_tip (link n coords) = v_n + ω_n × tool_p = [I, −S(tool_p)] J_n ζ
-    lin = J_n[:3] - sp.matmul(sp.skew(tool_p), J_n[3:])
-    J_tip = sp.matmul(R_list[-1], lin)
     p_tip = p_list[-1] + sp.matvec(R_list[-1], tool_p)
-    return p_tip, J_tip
+    R_IB = R_list[0]
+    r0 = p_tip - p_list[0]
+    cols = [R_IB, -sp.matmul(sp.skew(r0), R_IB)]                        # ν_1 and ω columns (3, 3)
+    for i in range(model.n_joints):
+        axis = model.arm.axis[i] * jnp.ones_like(x.p)
+        a_I = sp.matvec(R_list[i + 1], axis)                              # joint axis in I
+        cols.append(sp.cross(a_I, p_tip - p_list[i + 1])[:, None])        # (3, 1)
+    return p_tip, jnp.concatenate(cols, axis=1)
 
 
 def _weighted_dls(J, W_inv, xdot, damping):

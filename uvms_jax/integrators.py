@@ -24,6 +24,7 @@ METHODS = ("rk4", "rk2", "euler")
 # (tests/test_integrators.py), at half the cost of RK4 (which is 4e-7 mm off).
 DEFAULT_METHOD = "rk2"
 DEFAULT_SUBSTEPS = 1
+UNROLL_STAGES = 0      # methods with at most this many stages are unrolled (see _chained_rk)
 
 
 def state_derivative(model: Model, state: State, tau, current: Current | None = None) -> State:
@@ -44,10 +45,11 @@ def _chained_rk(model, state, tau, h, current, c, b):
 
         k_s = f(x + c_s h k_{s-1}),   x⁺ = x + h Σ b_s k_s
 
-    Up to two stages (Heun) are unrolled: XLA fuses across them (~10 % faster) and reverse
-    mode keeps no stacked per-stage residuals (each stacked residual is one more kernel per
-    period). More stages run as a `lax.scan`, so the compiled program holds one copy of the
-    dynamics (compile time stays flat in the number of stages)."""
+    The stages run as a `lax.scan`, so the compiled program holds ONE copy of the dynamics
+    whatever the number of stages: Heun's program compiles in about 60 % of the time of
+    the two stages unrolled, at the same speed in closed loop and for the tuning gradient
+    (`benchmarks/compile_cost.py`). Methods with at most `UNROLL_STAGES` stages are
+    unrolled instead (0: none)."""
     dtype = state.nu.dtype
     cb = (jnp.asarray(c, dtype), jnp.asarray(b, dtype))
 
@@ -58,7 +60,7 @@ def _chained_rk(model, state, tau, h, current, c, b):
         return (_axpy(b_s, k, acc), k), None
 
     zero = jax.tree_util.tree_map(jnp.zeros_like, state)
-    (dx, _), _ = jax.lax.scan(stage, (zero, zero), cb, unroll=len(c) <= 2)
+    (dx, _), _ = jax.lax.scan(stage, (zero, zero), cb, unroll=len(c) <= UNROLL_STAGES)
     out = _axpy(h, dx, state)
     return State(p=out.p, quat=sp.quat_normalize(out.quat), nu=out.nu, q=out.q, qd=out.qd)
 
