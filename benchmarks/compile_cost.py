@@ -84,7 +84,7 @@ def main():
                                  [0.0, 0.001, 0.01, 0.1], None, a.duration, f32)
             fn, args = job.program(), job.arguments()
             lo, co, run = _timed(fn, args, a.repeats)
-            rate = job.lanes * job.steps / run
+            rate = job.n_lanes * job.steps / run
         elif name == "grad":
             from sweeps.batch import draws
             from sweeps.tune import disturbance_spec

@@ -1,6 +1,6 @@
 """One closed-loop mission as the commands build it: model, scenario, controller, gains,
 nominal model and (for tip tasks) the inverse-kinematics planner, resolved from CLI
-arguments; and the jitted runner shared by `simulate` and `table`."""
+arguments; and the jitted runner of one mission, shared by every command in the process."""
 
 from __future__ import annotations
 
@@ -77,16 +77,26 @@ def build(model, scenario: str, controller: str, gains_file=None, duration=None,
                    name=scenario, controller_name=controller)
 
 
+_RUNNERS: dict = {}
+
+
 def runner(mission: Mission, record: bool):
-    """A jitted function (gains, scenario, model, nominal, dist) -> (J, carry, traj) for this
-    mission's structure; gains and every number are arguments (no recompiles across values)."""
+    """A jitted function (gains, scenario, model, nominal, q0, planner_params, dist) ->
+    (J, carry, traj) for this mission's structure; gains and every number are arguments
+    (no recompiles across values). One per (controller, planner, record) in the process,
+    so every command and test that runs the same structure shares its compiled programs."""
+    key = (mission.controller_name, mission.planner is not None, bool(record))
+    if key in _RUNNERS:
+        return _RUNNERS[key]
     import jax
     from uvms_jax.rollout import simulate
+    controller, planner = mission.controller, mission.planner
 
     def run(gains, scn, model, nominal, q0, planner_params, dist):
-        return simulate(model, mission.controller, gains, nominal, scn, dist, record=record, q0=q0,
-                        planner=mission.planner, planner_params=planner_params)
-    return jax.jit(run)
+        return simulate(model, controller, gains, nominal, scn, dist, record=record, q0=q0,
+                        planner=planner, planner_params=planner_params)
+    _RUNNERS[key] = jax.jit(run)
+    return _RUNNERS[key]
 
 
 def run(mission: Mission, record: bool = True, dist=None, fn=None):

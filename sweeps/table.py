@@ -2,12 +2,12 @@
 
 Writes table1.csv (long: scenario, controller, J1..J8, diverged), table1.md (ours and
 the paper's side by side, the best controller per column in each, and whether they
-agree) and manifest.json. The programs (one per controller and scenario) are compiled
-on a thread pool, then run.
+agree) and manifest.json. Every mission of the table is a lane of ONE compiled program
+(`Job`): the controllers as members of a `controllers.switch`, the scenarios stacked.
 
 β, which the paper does not give, is chosen by a small sweep (`--beta-grid`) on S1 and
-S2 (the proposed controller, one compiled, vmapped program per scenario): the value
-with the smallest sum of J1..J6 over both, each normalised by its β = 0 value.
+S2 (the proposed controller, lanes of the same program): the value with the smallest
+sum of J1..J6 over both, each normalised by its β = 0 value.
 """
 
 from __future__ import annotations
@@ -15,12 +15,11 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
 from .cli import UsageError, resolve_model
-from .mission import CONTROLLERS, SCENARIOS, build, runner
+from .mission import CONTROLLERS, SCENARIOS, build
 from .output import out_dir, write_json, write_manifest
 
 J_NAMES = [f"J{i}" for i in range(1, 9)]
@@ -63,27 +62,121 @@ def _names(text, allowed, flag):
     return vals
 
 
-def _args_of(m):
-    return (m.gains, m.scenario, m.model, m.nominal, m.q0, m.planner_params, None)
+BETA_SCENARIOS = ("S1", "S2")          # β is chosen on these (the paper's set-point and tracking)
+_PROGRAM: dict = {}
 
 
-def choose_beta(model, betas, duration, dtype, gains_file, say):
-    """β minimising Σ_S Σ_i J_i(β)/J_i(β_0) over S1, S2 (i = 1..6), one vmapped run each."""
-    import jax
-    import jax.numpy as jnp
-    from uvms_jax.rollout import simulate
+@dataclasses.dataclass
+class Job:
+    """Every mission of the table as lanes of ONE compiled program.
+
+    A lane is (scenario, controller, β): the three baselines once per scenario, the proposed
+    controller once per β of the grid (on S1 and S2 for the choice of β, and on every
+    scenario shown). The controllers are members of one `controllers.switch` (the lane's
+    index picks one), the scenarios one `scenarios.stack` (kind "mixed": S3's lanes run
+    the IK planner and score the tip), and the lanes are vmapped and sharded over the
+    devices. The program depends on the model's structure, dtype, dt and duration only,
+    so any subset of scenarios, controllers and β grid reuses it."""
+    lanes: list            # [(scenario, controller, beta or None)]
+    missions: dict         # (scenario, controller) -> Mission (host-side data of the lane)
+    steps: int
+
+    @staticmethod
+    def make(model, scen, ctrls, betas, gains_file, duration, dtype) -> "Job":
+        lanes = []
+        shown = list(scen)
+        if "proposed" in ctrls and len(betas) > 1:
+            shown += [s for s in BETA_SCENARIOS if s not in shown]
+        for s in shown:
+            for c in ctrls:
+                if c != "proposed":
+                    if s in scen:
+                        lanes.append((s, c, None))
+                else:
+                    lanes += [(s, c, b) for b in betas]
+        missions = {(s, c): build(model, s, c, gains_file, duration, dtype)
+                    for s in shown for c in CONTROLLERS}
+        return Job(lanes=lanes, missions=missions, steps=next(iter(missions.values())).scenario.steps)
+
+    def _lane_data(self):
+        """Per lane: the switch gains (index, every member's gains), joint gains, scenario."""
+        import jax
+        import jax.numpy as jnp
+        from uvms_jax import scenarios
+        from uvms_jax.controllers import switch
+        rows = []
+        for s, c, beta in self.lanes:
+            members = []
+            for name in CONTROLLERS:
+                g = self.missions[(s, name)].gains.vehicle
+                if name == c == "proposed" and beta is not None:
+                    g = dataclasses.replace(g, beta=jnp.asarray(beta, g.beta.dtype))
+                members.append(g)
+            m = self.missions[(s, c)]
+            rows.append((switch.Gains(index=jnp.asarray(CONTROLLERS.index(c), jnp.int32), members=tuple(members)),
+                         m.gains.joints, m.scenario))
+        k = jax.device_count()
+        rows += [rows[-1]] * (-len(rows) % k)                # pad to a multiple of the devices
+        vehicle = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[r[0] for r in rows])
+        joints = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[r[1] for r in rows])
+        return vehicle, joints, scenarios.stack([r[2] for r in rows])
+
+    def program(self):
+        """The jitted table program (one per process)."""
+        if "fn" in _PROGRAM:
+            return _PROGRAM["fn"]
+        import jax
+        from uvms_jax import ik
+        from uvms_jax.controllers import common, joint_pid, switch
+        from uvms_jax.rollout import simulate
+        from .gains import controller_module
+        controller = common.combine(switch.make([controller_module(c).make() for c in CONTROLLERS]),
+                                    joint_pid.make())
+        planner = ik.make()
+
+        def fn(vehicle, joints, scn, model, nominal, q0, planner_params):
+            def one(v, j, sc):
+                J, carry, _ = simulate(model, controller, common.Combined(vehicle=v, joints=j), nominal, sc,
+                                       None, q0=q0, planner=planner, planner_params=planner_params)
+                return J, carry.diverged
+            return jax.vmap(one)(vehicle, joints, scn)
+        _PROGRAM["fn"] = jax.jit(fn)
+        return _PROGRAM["fn"]
+
+    def arguments(self):
+        """The program's arguments, lanes sharded over the devices."""
+        from .batch import shard_leading
+        from .devices import batch_mesh, replicate
+        vehicle, joints, scn = self._lane_data()
+        mesh = batch_mesh(vehicle.index.shape[0])
+        m = self.missions[("S3", "proposed")] if ("S3", "proposed") in self.missions \
+            else next(iter(self.missions.values()))
+        from uvms_jax import ik
+        params = ik.IKParams.default(m.q0, m.q0.dtype)
+        return (shard_leading(vehicle, mesh), shard_leading(joints, mesh), shard_leading(scn, mesh),
+                *replicate((m.model, m.nominal, m.q0, params), mesh))
+
+    @property
+    def n_lanes(self) -> int:
+        return len(self.lanes)
+
+    def run(self, compiled=None, arguments=None):
+        """{lane: (J (8,) float, diverged bool)} of every lane (`compiled`: the program's
+        executable for `arguments`, as `program().lower(*arguments).compile()` gives it)."""
+        arguments = self.arguments() if arguments is None else arguments
+        J, div = (compiled or self.program())(*arguments)
+        J, div = np.asarray(J, float), np.asarray(div, bool)
+        return {lane: (J[i], bool(div[i])) for i, lane in enumerate(self.lanes)}
+
+
+def choose_beta(results, betas, say):
+    """β minimising Σ_S Σ_i J_i(β)/J_i(β_0) over S1, S2 (i = 1..6), from the job's lanes."""
     if len(betas) == 1:
         return betas[0], {}
     scores = np.zeros(len(betas))
     table = {}
-    for scn_name in ("S1", "S2"):
-        m = build(model, scn_name, "proposed", gains_file, duration, dtype)
-        bs = jnp.asarray(betas, dtype)
-        gains = jax.vmap(lambda b: dataclasses.replace(m.gains, vehicle=dataclasses.replace(m.gains.vehicle, beta=b)))(bs)
-
-        def run(g, m=m):
-            return simulate(m.model, m.controller, g, m.nominal, m.scenario, None, q0=m.q0)[0]
-        J = np.asarray(jax.jit(jax.vmap(run))(gains))             # (len(betas), 8)
+    for scn_name in BETA_SCENARIOS:
+        J = np.stack([results[(scn_name, "proposed", b)][0] for b in betas])   # (len(betas), 8)
         base = np.maximum(J[0, :6], 1e-12)
         scores += np.sum(J[:, :6] / base, axis=1)
         table[scn_name] = J[:, :6].sum(axis=1).tolist()
@@ -115,30 +208,18 @@ def run(args) -> int:
     out = out_dir(args, "runs/table")
     t_start = time.perf_counter()
     say(f"uvms table: {model.name}, scenarios {','.join(scen)}, controllers {','.join(ctrls)}")
-    beta, beta_sweep = choose_beta(model, betas, args.duration, dtype, args.gains, say) \
-        if "proposed" in ctrls else (None, {})
-
-    missions = {}
-    for s in scen:
-        for c in ctrls:
-            m = build(model, s, c, args.gains, args.duration, dtype)
-            if c == "proposed" and beta is not None:
-                m.gains = dataclasses.replace(m.gains, vehicle=dataclasses.replace(
-                    m.gains.vehicle, beta=jnp.asarray(beta, dtype)))
-            missions[(s, c)] = m
-
-    def compile_one(key):
-        m = missions[key]
-        return key, runner(m, record=False).lower(*_args_of(m)).compile()
-
+    job = Job.make(model, scen, ctrls, betas, args.gains, args.duration, dtype)
+    say(f"  {job.n_lanes} missions as one program (compiled once, or loaded from the cache)")
     t0 = time.perf_counter()
-    with ThreadPoolExecutor(max_workers=max(1, jax.local_device_count())) as pool:
-        compiled = dict(pool.map(compile_one, list(missions)))
+    inputs = job.arguments()
+    compiled = job.program().lower(*inputs).compile()
     compile_s = time.perf_counter() - t0
+    lanes = job.run(compiled, inputs)
+    beta, beta_sweep = choose_beta(lanes, betas, say) if "proposed" in ctrls else (None, {})
     results = {}
-    for key, m in missions.items():
-        J, carry, _ = compiled[key](*_args_of(m))
-        results[key] = (np.asarray(J, float), bool(carry.diverged))
+    for s_ in scen:
+        for c in ctrls:
+            results[(s_, c)] = lanes[(s_, c, beta if c == "proposed" else None)]
     total = time.perf_counter() - t_start
 
     # table1.csv: long format

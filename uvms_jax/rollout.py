@@ -135,10 +135,15 @@ def _keep(flag, old, new):
 
 
 def _error(model, scn, x, ref, tip_ref):
+    """The pose error of the metrics: on the vehicle, on the tip, or (kind "mixed") the one
+    the lane's tip_task names."""
+    if scn.kind == "vehicle":
+        return pose_error(ref.p, ref.quat, x.p, x.quat)
+    _, p_tip = kinematics.end_effector_pose(model, x)
+    e_tip = pose_error(tip_ref.p, ref.quat, p_tip, x.quat)
     if scn.kind == "tip":
-        _, p_tip = kinematics.end_effector_pose(model, x)
-        return pose_error(tip_ref.p, ref.quat, p_tip, x.quat)
-    return pose_error(ref.p, ref.quat, x.p, x.quat)
+        return e_tip
+    return jnp.where(scn.tip_task > 0.5, e_tip, pose_error(ref.p, ref.quat, x.p, x.quat))
 
 
 def simulate(model: Model, controller: Controller, gains, nominal, scn: scenarios.Scenario,
@@ -164,8 +169,20 @@ def simulate(model: Model, controller: Controller, gains, nominal, scn: scenario
     q0 = jnp.zeros(model.n_joints, dtype) if q0 is None else jnp.asarray(q0, dtype)
     x0 = scenarios.initial_state(scn, q0, dist) if state0 is None else cast(state0, dtype)
     nb = _batch_ndim(x0)
-    tip = scn.kind == "tip"
+    tip = scn.kind != "vehicle"              # "tip", or "mixed" (each lane's tip_task decides)
+    mixed = scn.kind == scenarios.MIXED
+    if mixed and planner is None:
+        raise ValueError('a scenario of kind "mixed" needs the planner of its tip lanes')
     p_tip0 = kinematics.end_effector_pose(model, x0)[1] if tip else None
+
+    def plan_step(plan, meas, ref, tip_ref):
+        """The planner's reference; on a mixed program's vehicle lanes the scenario's, with
+        the planner state held."""
+        ref_p, plan_new = planner.step(planner_params, plan, model, meas, ref, tip_ref, dt)
+        if not mixed:
+            return ref_p, plan_new
+        on = scn.tip_task > 0.5
+        return _keep(~on, ref, ref_p), _keep(~on, plan, plan_new)
 
     def refs(t):
         ref = scenarios.reference(scn, t, q0)
@@ -186,7 +203,7 @@ def simulate(model: Model, controller: Controller, gains, nominal, scn: scenario
     meas0 = Measurement(state=measured(x0, 0), tau_applied=tau0)
     plan0 = None if planner is None else planner.init(planner_params, model, meas0, ref0, tip0)
     if planner is not None:
-        ref0, _ = planner.step(planner_params, plan0, model, meas0, ref0, tip0, dt)
+        ref0, _ = plan_step(plan0, meas0, ref0, tip0)
     ctrl0 = controller.init(gains, nominal, meas0, ref0)
     gm0 = jnp.zeros(3, dtype) if dist is None else dist.gm_x0
     false = jnp.zeros(x0.nu.shape[1:], bool)
@@ -200,7 +217,7 @@ def simulate(model: Model, controller: Controller, gains, nominal, scn: scenario
         meas = Measurement(state=measured(x, k + 1), tau_applied=c.tau)
         plan = c.plan
         if planner is not None:
-            ref, plan = planner.step(planner_params, c.plan, model, meas, ref, tip_ref, dt)
+            ref, plan = plan_step(c.plan, meas, ref, tip_ref)
         tau_cmd, ctrl = controller.step(gains, c.ctrl, nominal, meas, ref, dt)
         tau = saturate_smooth(model, tau_cmd, sat_width) if smooth else saturate(model, tau_cmd)
         cur = scenarios.current(scn, t, dist, c.gm if dist is not None else None)

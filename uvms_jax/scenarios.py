@@ -83,8 +83,10 @@ class Scenario:
     nu0: jax.Array            # (6,) initial body velocity
     dq0: jax.Array            # (6,) initial joint offset from q0 [rad]
     qd0: jax.Array            # (6,) initial joint rates
+    tip_task: jax.Array       # () 1 for kind "tip", 0 for "vehicle": what kind "mixed" reads
     name: str = static("")
     kind: str = static("vehicle")     # "vehicle" (J_1..J_3 on the vehicle) | "tip" (on the tip)
+                                      # | "mixed" (`stack`: each lane's tip_task decides)
     dt: float = static(0.01)          # control period [s]
     duration: float = static(50.0)    # horizon [s]
 
@@ -96,6 +98,7 @@ class Scenario:
 
 STATIC_FIELDS = ("name", "kind", "dt", "duration")
 KINDS = ("vehicle", "tip")
+MIXED = "mixed"
 
 
 def _defaults():
@@ -154,7 +157,10 @@ def make(name: str, dtype=None, **overrides) -> Scenario:
     if not (float(kw["dt"]) > 0 and float(kw["duration"]) > 0):
         raise ValueError(f"scenario {key}: dt and duration must be positive")
     dtype = dtype or jnp.zeros(()).dtype
-    ref = _defaults()
+    if "tip_task" in overrides:
+        raise ValueError(f"scenario {key}: tip_task follows the kind; set kind instead")
+    kw["tip_task"] = 1.0 if kw["kind"] == "tip" else 0.0
+    ref = {**_defaults(), "tip_task": 0.0}
     for k, v in ref.items():
         shape = jnp.shape(jnp.asarray(v))
         a = jnp.asarray(kw[k], dtype)
@@ -166,6 +172,21 @@ def make(name: str, dtype=None, **overrides) -> Scenario:
         kw[k] = a
     kw["dt"], kw["duration"] = float(kw["dt"]), float(kw["duration"])
     return Scenario(**kw)
+
+
+def stack(scns) -> Scenario:
+    """Scenarios of any kinds as one Scenario of kind "mixed" with a leading lane axis on
+    every leaf (for vmap): one compiled program runs them all, each lane on the task its
+    tip_task names. dt and duration must agree (they shape the program)."""
+    scns = list(scns)
+    if not scns:
+        raise ValueError("stack needs at least one scenario")
+    dts = {(s.dt, s.duration) for s in scns}
+    if len(dts) > 1:
+        raise ValueError(f"stacked scenarios need one dt and duration, got {sorted(dts)}")
+    leaves = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *[dataclasses.replace(s, name="", kind=MIXED)
+                                                                  for s in scns])
+    return dataclasses.replace(leaves, name="+".join(s.name for s in scns))
 
 
 # --- references ----------------------------------------------------------------------

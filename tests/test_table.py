@@ -1,0 +1,69 @@
+"""`uvms table` as one compiled program: every lane equals the same mission run alone, the
+β choice reads the lanes, and the command writes its outputs (two-link test model)."""
+
+import csv
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import uvms_jax as u
+from sweeps import mission, table
+from sweeps.cli import main
+
+MODEL = str(Path(__file__).parent / "models" / "phoenix_2link.toml")
+DURATION = 0.3
+BETAS = [0.0, 0.1]
+
+
+@pytest.fixture(scope="module")
+def job_results():
+    model = u.load_model_file(MODEL)
+    job = table.Job.make(model, ("S1", "S2", "S3"), mission.CONTROLLERS, BETAS, None, DURATION, jnp.float32)
+    return model, job, job.run()
+
+
+def test_lanes_are_the_table(job_results):
+    _, job, lanes = job_results
+    # 3 baselines x 3 scenarios, the proposed controller once per β on each scenario
+    assert len(lanes) == 3 * 3 + 3 * len(BETAS)
+    assert {(s, c) for s, c, _ in lanes} == {(s, c) for s in ("S1", "S2", "S3") for c in mission.CONTROLLERS}
+
+
+@pytest.mark.parametrize("scn, ctrl", [("S1", "smc"), ("S2", "pid"), ("S3", "robust"), ("S3", "proposed")])
+def test_a_lane_equals_the_mission_run_alone(job_results, scn, ctrl):
+    """The switch controller and the stacked (mixed-kind) scenario change nothing: each lane
+    gives the J's of its mission compiled on its own (S3: the planner and the tip metrics)."""
+    model, _, lanes = job_results
+    m = mission.build(model, scn, ctrl, None, DURATION, jnp.float32)
+    J_alone = np.asarray(mission.run(m, record=False)[0], float)
+    J_lane, diverged = lanes[(scn, ctrl, 0.0 if ctrl == "proposed" else None)]
+    assert not diverged
+    np.testing.assert_allclose(J_lane, J_alone, rtol=2e-5, atol=1e-7)
+
+
+def test_beta_lanes_differ_and_the_choice_minimises_the_score(job_results):
+    _, _, lanes = job_results
+    assert not np.allclose(lanes[("S1", "proposed", 0.0)][0], lanes[("S1", "proposed", 0.1)][0])
+    beta, info = table.choose_beta(lanes, BETAS, lambda *a: None)
+    assert beta == BETAS[int(np.argmin(info["score"]))]
+    assert info["score"][0] == pytest.approx(12.0)        # β0 normalised by itself: 6 J's x 2 scenarios
+
+
+def test_table_command_writes_csv_and_markdown(capsys, tmp_path, job_results):
+    """The command writes table1.csv/md from the same program (loaded, not recompiled)."""
+    _, _, lanes = job_results
+    rc = main(["table", "--model", MODEL, "--duration", str(DURATION), "--beta-grid", "0,0.1",
+               "--out", str(tmp_path), "--quiet"])
+    assert rc == 0, capsys.readouterr().err
+    rows = list(csv.DictReader((tmp_path / "table1.csv").open()))
+    assert [(r["scenario"], r["controller"]) for r in rows] == [
+        (s, c) for s in ("S1", "S2", "S3") for c in ("pid", "smc", "robust", "proposed")]
+    beta, _ = table.choose_beta(lanes, BETAS, lambda *a: None)
+    # the command's rows are the job's lanes
+    for r in rows:
+        key = (r["scenario"], r["controller"], beta if r["controller"] == "proposed" else None)
+        np.testing.assert_allclose([float(r[f"J{i}"]) for i in range(1, 9)], lanes[key][0], rtol=1e-5)
+        assert r["diverged"] == "false"
+    assert "## S3" in (tmp_path / "table1.md").read_text()
