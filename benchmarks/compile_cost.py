@@ -1,6 +1,6 @@
 """Compile time and steady-state speed of the programs a user waits for, one table.
 
-    python benchmarks/compile_cost.py [--programs plant1,plant1024,s2,s3,table,grad] [--repeats 3]
+    python benchmarks/compile_cost.py [--programs plant1,plant1024,s2,s3,sweep,table,grad] [--repeats 3]
                                       [--duration 50] [--grad-duration 10]
 
 Per program: trace + lower time, XLA compile time (`jax.stages`: `.lower()` then
@@ -9,6 +9,8 @@ compilation, as steps/s (plant: batch × 200 steps / s; missions: control period
 
     plant1, plant1024   open-loop Heun plant, default preset, float32, batch 1 / 1024, one device
     s2, s3              one closed-loop 50 s mission (proposed), as `uvms simulate` builds it
+    sweep               the sweep engine, 256 gain sets x 4 seeds of 10 s S2 (compile_s: first
+                        call less a second one)
     table               the whole of `uvms table` as one program (every lane of the table)
     grad                the tuning gradient (S2, 8 seeds, --checkpoint 1), --grad-duration s
 
@@ -47,7 +49,7 @@ def _timed(fn, args, repeats):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--programs", default="plant1,plant1024,s2,s3,table,grad")
+    ap.add_argument("--programs", default="plant1,plant1024,s2,s3,sweep,table,grad")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--duration", type=float, default=50.0)
     ap.add_argument("--grad-duration", type=float, default=10.0)
@@ -85,6 +87,19 @@ def main():
             fn, args = job.program(), job.arguments()
             lo, co, run = _timed(fn, args, a.repeats)
             rate = job.n_lanes * job.steps / run
+        elif name == "sweep":                  # the sweep engine: 256 gain sets x 4 seeds, S2, 10 s
+            import numpy as np
+            from sweeps import batch as B
+            mis = build(model, "S2", "proposed", None, 10.0, f32)
+            k_s = np.asarray(mis.gains.vehicle.K_s)[0]
+            rows = np.linspace(0.5, 2.0, 256)[:, None] * k_s
+            t0 = time.perf_counter()
+            list(B.evaluate(mis, rows, ["K_s"], 4, 256))            # compile + first chunk
+            first = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            list(B.evaluate(mis, rows, ["K_s"], 4, 256))
+            run = time.perf_counter() - t0
+            lo, co, rate = 0.0, first - run, 1024 * mis.scenario.steps / run
         elif name == "grad":
             from sweeps.batch import draws
             from sweeps.tune import disturbance_spec

@@ -39,8 +39,7 @@ def q0_for(model):
 
 def make_controller(name: str):
     from uvms_jax.controllers import common, joint_pid
-    mod = controller_module(name)
-    return common.combine(mod.make(), joint_pid.make())
+    return common.combine(controller_module(name).make(), joint_pid.make())
 
 
 def build(model, scenario: str, controller: str, gains_file=None, duration=None, dtype=None) -> Mission:
@@ -78,6 +77,29 @@ def build(model, scenario: str, controller: str, gains_file=None, duration=None,
 
 
 _RUNNERS: dict = {}
+
+
+def switch_controller():
+    """Every vehicle controller of CONTROLLERS as members of one `controllers.switch`, with
+    the joint PID: the controller of programs that run several controllers (one per process)."""
+    if "switch" not in _RUNNERS:
+        from uvms_jax.controllers import common, joint_pid, switch
+        _RUNNERS["switch"] = common.combine(switch.make([controller_module(c).make() for c in CONTROLLERS]),
+                                            joint_pid.make())
+    return _RUNNERS["switch"]
+
+
+def switch_gains(missions: dict, controller: str, vehicle=None):
+    """`Combined` gains of `switch_controller()` acting as `controller`: every member's gains
+    from `missions` {controller: Mission} (same scenario), `vehicle` replacing the acting
+    member's vehicle gains when given, the acting mission's joint gains."""
+    import jax.numpy as jnp
+    from uvms_jax.controllers import common, switch
+    members = tuple(vehicle if (c == controller and vehicle is not None) else missions[c].gains.vehicle
+                    for c in CONTROLLERS)
+    return common.Combined(vehicle=switch.Gains(index=jnp.asarray(CONTROLLERS.index(controller), jnp.int32),
+                                                members=members),
+                           joints=missions[controller].gains.joints)
 
 
 def runner(mission: Mission, record: bool):

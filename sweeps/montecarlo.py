@@ -185,14 +185,40 @@ def summarise(J, diverged, failure):
     return out, failed, loss
 
 
+_PROGRAMS: dict = {}
+
+
+def program(planner):
+    """The jitted Monte Carlo program: (model values (B, ...), keys (B, 2), gains of
+    `mission.switch_controller()`, scenario, model, nominal, q0, planner params, disturbance
+    spec) -> (J (B, 8), diverged (B,)), the B samples vmapped. The gains are not batched, so
+    the switch picks one controller per call as a real branch; one program serves every
+    controller (one per planner structure in the process)."""
+    key = planner is not None
+    if key in _PROGRAMS:
+        return _PROGRAMS[key]
+    import jax
+    from uvms_jax import scenarios
+    from uvms_jax.rollout import simulate
+    from .mission import switch_controller
+    controller = switch_controller()
+
+    def one(v, k, gains, scn, model, nominal, q0, planner_params, spec):
+        d = scenarios.draw(scn, k, spec)
+        J, carry, _ = simulate(perturb(model, v), controller, gains, nominal, scn, d, q0=q0, planner=planner,
+                               planner_params=planner_params)
+        return J, carry.diverged
+    _PROGRAMS[key] = jax.jit(jax.vmap(one, in_axes=(0, 0) + (None,) * 7))
+    return _PROGRAMS[key]
+
+
 def run(args) -> int:
     import jax
     import jax.numpy as jnp
     from uvms_jax import scenarios
-    from uvms_jax.rollout import simulate
     from .batch import shard_leading
-    from .devices import batch_mesh, fetch
-    from .mission import CONTROLLERS, build
+    from .devices import batch_mesh, fetch, replicate
+    from .mission import CONTROLLERS, build, switch_gains
     unc, mc = read_spec(args.uncertainty)
     samples = args.samples if args.samples is not None else mc.get("samples", 64)
     if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
@@ -228,26 +254,23 @@ def run(args) -> int:
         _append(csv_path, [",".join(header)])
     chunk = min(args.chunk, samples)
     mesh = batch_mesh(chunk)          # the samples of a chunk are sharded over the devices
+    missions = {c: build(base, args.scenario, c, args.gains, args.duration, dtype) for c in CONTROLLERS}
+    m = missions[ctrls[0]]
+    prog = program(m.planner)         # one program for every controller (the gains pick it)
+    shared = replicate((m.scenario, m.model, m.nominal, m.q0, m.planner_params, spec), mesh)
     row = 0
     for c in ctrls:
         if row + samples <= done:            # this controller is already complete
             row += samples
             continue
-        m = build(base, args.scenario, c, args.gains, args.duration, dtype)
-
-        def one(v, k, m=m):
-            d = scenarios.draw(m.scenario, k, spec)
-            J, carry, _ = simulate(perturb(m.model, v), m.controller, m.gains, m.nominal, m.scenario, d,
-                                   q0=m.q0, planner=m.planner, planner_params=m.planner_params)
-            return J, carry.diverged
-        prog = jax.jit(jax.vmap(one))
+        gains = replicate(switch_gains(missions, c), mesh)
         for lo in range(0, samples, chunk):
             hi = min(lo + chunk, samples)
             if row + hi <= done:
                 continue
             idx = np.minimum(np.arange(lo, lo + chunk), samples - 1)   # pad to one program size
             vals_c = shard_leading({k: np.asarray(v[idx], jnp.dtype(dtype)) for k, v in values.items()}, mesh)
-            J, div = fetch(prog(vals_c, shard_leading(np.asarray(keys)[idx], mesh)))
+            J, div = fetch(prog(vals_c, shard_leading(np.asarray(keys)[idx], mesh), gains, *shared))
             J, div = np.asarray(J, float)[: hi - lo], np.asarray(div, bool)[: hi - lo]
             _, failed, loss = summarise(J, div, failure)
             lines = [",".join(_cell(x) for x in [i, c] + [values[k][i] for k in values] + list(J[i - lo])

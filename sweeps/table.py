@@ -99,27 +99,21 @@ class Job:
         return Job(lanes=lanes, missions=missions, steps=next(iter(missions.values())).scenario.steps)
 
     def _lane_data(self):
-        """Per lane: the switch gains (index, every member's gains), joint gains, scenario."""
+        """Per lane: the switch controller's gains (Combined) and the scenario, stacked."""
         import jax
         import jax.numpy as jnp
         from uvms_jax import scenarios
-        from uvms_jax.controllers import switch
+        from .mission import switch_gains
         rows = []
         for s, c, beta in self.lanes:
-            members = []
-            for name in CONTROLLERS:
-                g = self.missions[(s, name)].gains.vehicle
-                if name == c == "proposed" and beta is not None:
-                    g = dataclasses.replace(g, beta=jnp.asarray(beta, g.beta.dtype))
-                members.append(g)
-            m = self.missions[(s, c)]
-            rows.append((switch.Gains(index=jnp.asarray(CONTROLLERS.index(c), jnp.int32), members=tuple(members)),
-                         m.gains.joints, m.scenario))
-        k = jax.device_count()
-        rows += [rows[-1]] * (-len(rows) % k)                # pad to a multiple of the devices
-        vehicle = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[r[0] for r in rows])
-        joints = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[r[1] for r in rows])
-        return vehicle, joints, scenarios.stack([r[2] for r in rows])
+            by_ctrl = {name: self.missions[(s, name)] for name in CONTROLLERS}
+            g = by_ctrl[c].gains.vehicle
+            if c == "proposed" and beta is not None:
+                g = dataclasses.replace(g, beta=jnp.asarray(beta, g.beta.dtype))
+            rows.append((switch_gains(by_ctrl, c, g), by_ctrl[c].scenario))
+        rows += [rows[-1]] * (-len(rows) % jax.device_count())   # pad to a multiple of the devices
+        gains = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[r[0] for r in rows])
+        return gains, scenarios.stack([r[1] for r in rows])
 
     def program(self):
         """The jitted table program (one per process)."""
@@ -127,33 +121,29 @@ class Job:
             return _PROGRAM["fn"]
         import jax
         from uvms_jax import ik
-        from uvms_jax.controllers import common, joint_pid, switch
         from uvms_jax.rollout import simulate
-        from .gains import controller_module
-        controller = common.combine(switch.make([controller_module(c).make() for c in CONTROLLERS]),
-                                    joint_pid.make())
-        planner = ik.make()
+        from .mission import switch_controller
+        controller, planner = switch_controller(), ik.make()
 
-        def fn(vehicle, joints, scn, model, nominal, q0, planner_params):
-            def one(v, j, sc):
-                J, carry, _ = simulate(model, controller, common.Combined(vehicle=v, joints=j), nominal, sc,
-                                       None, q0=q0, planner=planner, planner_params=planner_params)
+        def fn(gains, scn, model, nominal, q0, planner_params):
+            def one(g, sc):
+                J, carry, _ = simulate(model, controller, g, nominal, sc, None, q0=q0, planner=planner,
+                                       planner_params=planner_params)
                 return J, carry.diverged
-            return jax.vmap(one)(vehicle, joints, scn)
+            return jax.vmap(one)(gains, scn)
         _PROGRAM["fn"] = jax.jit(fn)
         return _PROGRAM["fn"]
 
     def arguments(self):
         """The program's arguments, lanes sharded over the devices."""
+        from uvms_jax import ik
         from .batch import shard_leading
         from .devices import batch_mesh, replicate
-        vehicle, joints, scn = self._lane_data()
-        mesh = batch_mesh(vehicle.index.shape[0])
-        m = self.missions[("S3", "proposed")] if ("S3", "proposed") in self.missions \
-            else next(iter(self.missions.values()))
-        from uvms_jax import ik
+        gains, scn = self._lane_data()
+        mesh = batch_mesh(scn.tip_task.shape[0])
+        m = next(iter(self.missions.values()))               # model, nominal, q0: the same in every lane
         params = ik.IKParams.default(m.q0, m.q0.dtype)
-        return (shard_leading(vehicle, mesh), shard_leading(joints, mesh), shard_leading(scn, mesh),
+        return (shard_leading(gains, mesh), shard_leading(scn, mesh),
                 *replicate((m.model, m.nominal, m.q0, params), mesh))
 
     @property

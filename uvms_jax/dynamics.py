@@ -13,7 +13,9 @@ its added mass (both 6x6 about the body origin); the bias force of a body is
 Algorithms: RNEA (inverse dynamics, bias forces), CRBA (mass matrix) and the
 articulated-body algorithm ABA (forward dynamics, O(n), no global solve). All
 functions follow the leading-component layout of `spatial` and work with or
-without trailing batch axes.
+without trailing batch axes. The link bodies are stacked on a leading axis and every
+pass over them (outward kinematics, RNEA's two passes, ABA's two) is a `lax.scan`
+over the links, rolled or unrolled (`UNROLL_BATCHED`).
 
 Derivatives of the forward dynamics (a `jax.custom_jvp`) come from the implicit-function
 theorem on RNEA(bodies, ζ̇) = τ instead of differentiating the ABA:
@@ -90,8 +92,35 @@ def _body_bias(I_RB, M_A, v, vc, ac, wrench_ext, wet):
     return bias
 
 
+# The passes over the links are `lax.scan`s. Unbatched (single runs, and every vmapped
+# program: simulate, table, sweep, Monte Carlo, tuning) they stay ROLLED: the program holds
+# one copy of the link code, which cuts compile time ~3x and runs as fast or faster. With
+# trailing batch axes (the elementwise layout of `uvms bench`, arrays of thousands of lanes)
+# they are UNROLLED, where XLA fusing across links is worth ~2x in throughput
+# (`benchmarks/compile_cost.py`). Same arithmetic either way.
+UNROLL_BATCHED = True
+
+
+def _unroll(x) -> bool:
+    """Unroll the link scans when x (k, *b) has trailing batch axes (see above)."""
+    return UNROLL_BATCHED and jnp.ndim(x) > 1
+
+
+_LINK_FIELDS = ("joint_R", "joint_p", "axis", "mass", "com", "inertia", "volume", "cob", "added_mass",
+                "drag_linear", "drag_quadratic", "drag_quadratic_norm", "drag_point", "friction_viscous",
+                "friction_coulomb")
+
+
+def _link(links: _Body, i: int) -> _Body:
+    """Body i (0-based) of the stacked links."""
+    return jax.tree_util.tree_map(lambda x: x[i], links)
+
+
 def _bodies(model: Model, state: State, current: Current | None):
-    """Outward pass: frames, twists, inertias and bias forces of every body."""
+    """Outward pass: frames, twists, inertias and bias forces of every body, as
+    (vehicle, links): `links` holds the n link bodies stacked on a leading axis (None
+    without an arm). The pass over the links is one `lax.scan` (rolled: the compiled
+    program holds one copy of the link code whatever n is)."""
     veh, arm, wet = model.vehicle, model.arm, model.wet
     g = model.gravity
     R_IB = sp.quat_to_rot(state.quat)
@@ -110,60 +139,80 @@ def _bodies(model: Model, state: State, current: Current | None):
         lin, ang = sp.halves(v)
         nu_r = jnp.concatenate([lin - vc, ang])
         ext = ext + hydro.vehicle_damping(veh.damping_linear, veh.damping_quadratic, nu_r)
-    zero6 = jnp.zeros_like(v)
-    bodies = [_Body(R=R_IB, p=None, v=v, c=zero6, S=None, I=I_RB + veh.added_mass,
-                    bias=_body_bias(I_RB, veh.added_mass, v, vc, ac, ext, wet), tau_f=None)]
+    vehicle = _Body(R=R_IB, p=None, v=v, c=jnp.zeros_like(v), S=None, I=I_RB + veh.added_mass,
+                    bias=_body_bias(I_RB, veh.added_mass, v, vc, ac, ext, wet), tau_f=None)
+    if model.n_joints == 0:
+        return vehicle, None
 
-    qs, qds = (sp.parts(state.q), sp.parts(state.qd)) if model.n_joints else ((), ())
-    for i in range(model.n_joints):
-        qi, qdi = qs[i], qds[i]
+    def link(carry, x):
+        """Body i from its parent's twist v, the down axis k and the flow (vc, ac) in the
+        parent's frame; x: link i's parameters, q_i, q̇_i."""
+        v, k, vc, ac = carry
+        qi, qdi = x["q"], x["qd"]
         if model.joint_axes_z:       # revolute-z joint (every loaded model): S = e_6, cheaper
             S = None
-            R = sp.matmul(arm.joint_R[i] * jnp.ones_like(R_IB), sp.rot_z(qi))
+            R = sp.matmul(x["joint_R"] * jnp.ones_like(R_IB), sp.rot_z(qi))
         else:
-            axis = arm.axis[i] * jnp.ones_like(v[:3])
+            axis = x["axis"] * jnp.ones_like(v[:3])
             S = jnp.concatenate([jnp.zeros_like(axis), axis])
-            R = sp.matmul(arm.joint_R[i] * jnp.ones_like(R_IB), sp.axis_angle(axis, qi))
-        p = arm.joint_p[i] * jnp.ones_like(v[:3])
+            R = sp.matmul(x["joint_R"] * jnp.ones_like(R_IB), sp.axis_angle(axis, qi))
+        p = x["joint_p"] * jnp.ones_like(v[:3])
         vJ = _S_times(S, qdi, v)
-        v = sp.motion_to_child(R, p, bodies[-1].v) + vJ
-        c = sp.motion_cross(v, vJ)
+        v = sp.motion_to_child(R, p, v) + vJ                          # v_i = X_i v_λ + S q̇_i
+        c = sp.motion_cross(v, vJ)                                    # c_i = v_i × S q̇_i
         k = sp.matTvec(R, k)
         vc, ac = sp.matTvec(R, vc), sp.matTvec(R, ac)
         R, v, c, k, vc, ac = _barrier((R, v, c, k, vc, ac))
 
-        I_RB = sp.rigid_inertia(arm.mass[i], arm.com[i], arm.inertia[i])
-        M_A = arm.added_mass[i]
-        ext = hydro.restoring(arm.mass[i] * g, arm.com[i], model.rho * g * arm.volume[i], arm.cob[i], k)
-        tau_f = arm.friction_viscous[i] * qdi
+        I_RB = sp.rigid_inertia(x["mass"], x["com"], x["inertia"])
+        M_A = x["added_mass"]
+        ext = hydro.restoring(x["mass"] * g, x["com"], model.rho * g * x["volume"], x["cob"], k)
+        tau_f = x["friction_viscous"] * qdi
         if wet:
             lin, ang = sp.halves(v)
             v_r = jnp.concatenate([lin - vc, ang])
-            ext = ext + hydro.link_drag(arm.drag_linear[i], arm.drag_quadratic[i],
-                                        arm.drag_quadratic_norm[i], arm.drag_point[i], v_r)
-            tau_f = tau_f + arm.friction_coulomb[i] * jnp.tanh(qdi / model.coulomb_width)
+            ext = ext + hydro.link_drag(x["drag_linear"], x["drag_quadratic"], x["drag_quadratic_norm"],
+                                        x["drag_point"], v_r)
+            tau_f = tau_f + x["friction_coulomb"] * jnp.tanh(qdi / model.coulomb_width)
         bias, tau_f, k, vc, ac = _barrier((_body_bias(I_RB, M_A, v, vc, ac, ext, wet), tau_f, k, vc, ac))
-        bodies.append(_Body(R=R, p=p, v=v, c=c, S=S, I=I_RB + M_A, bias=bias, tau_f=tau_f))
-    return bodies
+        return (v, k, vc, ac), _Body(R=R, p=p, v=v, c=c, S=S, I=I_RB + M_A, bias=bias, tau_f=tau_f)
+
+    xs = {f: getattr(arm, f) for f in _LINK_FIELDS}
+    xs["q"], xs["qd"] = state.q, state.qd * jnp.ones_like(state.q)
+    one = jnp.ones_like(state.nu[0])
+    carry0 = (v, k * one, vc * one, ac * one)
+    _, links = jax.lax.scan(link, carry0, xs, unroll=_unroll(state.nu))
+    return vehicle, links
+
+
+def _zeros(shape_like, lead):
+    """Zeros of shape lead + the batch shape of shape_like (a (k, *b) array)."""
+    return jnp.zeros(tuple(lead) + shape_like.shape[1:], shape_like.dtype)
 
 
 def _rnea(bodies, zeta_dot):
     """RNEA over given bodies: τ = M ζ̇ + h, ζ̇ (6 + n, *b) -> (6 + n, *b)."""
-    n = len(bodies) - 1
+    vehicle, links = bodies
     a0, a_j = jnp.split(zeta_dot, [6])
-    qdd = (None,) + (sp.parts(a_j) if n else ())            # qdd[i]: joint i's acceleration
-    a = [a0]
-    f = [sp.matvec(bodies[0].I, a0) + bodies[0].bias]        # f_0 = I_0 a_0 + p_0
-    for i, b in enumerate(bodies[1:], start=1):
-        ai = sp.motion_to_child(b.R, b.p, a[-1]) + _S_times(b.S, qdd[i], a[-1]) + b.c   # a_i = X a_λ + S q̈ + c
-        a.append(ai)
-        f.append(sp.matvec(b.I, ai) + b.bias)                # f_i = I_i a_i + p_i
-    tau_q = [None] * n
-    for i in range(n, 0, -1):
-        b = bodies[i]
-        tau_q[i - 1] = _S_dot(b.S, f[i]) + b.tau_f           # τ_i = Sᵀ f_i + τ_f
-        f[i - 1] = f[i - 1] + sp.force_to_parent(b.R, b.p, f[i])
-    return jnp.concatenate([f[0]] + [t[None] for t in tau_q])
+    f0 = sp.matvec(vehicle.I, a0) + vehicle.bias             # f_0 = I_0 a_0 + p_0
+    if links is None:
+        return f0
+
+    def outward(a_parent, x):
+        b, qdd = x
+        a = sp.motion_to_child(b.R, b.p, a_parent) + _S_times(b.S, qdd, a_parent) + b.c   # a_i = X a_λ + S q̈ + c
+        return a, sp.matvec(b.I, a) + b.bias                 # f_i = I_i a_i + p_i
+
+    def inward(f_child, x):
+        b, f = x
+        f = f + f_child                                      # f_i += X* f_{i+1}
+        return sp.force_to_parent(b.R, b.p, f), _S_dot(b.S, f) + b.tau_f    # τ_i = Sᵀ f_i + τ_f
+
+    a0b = a0 * jnp.ones_like(f0)
+    unroll = _unroll(zeta_dot)
+    _, f = jax.lax.scan(outward, a0b, (links, a_j), unroll=unroll)
+    f_up, tau_q = jax.lax.scan(inward, jnp.zeros_like(f[0]), (links, f), reverse=True, unroll=unroll)
+    return jnp.concatenate([f0 + f_up, tau_q * jnp.ones_like(f_up[:1])])
 
 
 def inverse_dynamics(model: Model, state: State, zeta_dot, current: Current | None = None):
@@ -179,8 +228,9 @@ def bias_forces(model: Model, state: State, current: Current | None = None):
 
 def mass_matrix(model: Model, state: State):
     """CRBA: whole-body mass matrix M(q) incl. added mass, (6 + n, 6 + n, *b), symmetric."""
-    bodies = _bodies(model, state, None)
+    vehicle, links = _bodies(model, state, None)
     n = model.n_joints
+    bodies = [vehicle] + [_link(links, i) for i in range(n)]
     Ic = [b.I for b in bodies]
     for i in range(n, 0, -1):
         Ic[i - 1] = Ic[i - 1] + sp.inertia_to_parent(Ic[i], bodies[i].R, bodies[i].p)
@@ -205,60 +255,60 @@ def mass_matrix(model: Model, state: State):
 
 
 def _aba(bodies, tau, art=None):
-    """ABA passes 2–3 over given bodies.
+    """ABA passes 2–3 over given bodies, each pass over the links one `lax.scan`.
 
     art None: the full ABA, ζ̇ = M⁻¹ (τ − h); returns (ζ̇, art) with art = (I^A_0, U, D),
-    the articulated inertias that M⁻¹ needs. art given (from a call at the same bodies):
-    the linear solve ζ̇ = M⁻¹ τ (bias forces, velocity products and friction dropped),
-    reusing them. τ (6 + n, *b) -> ζ̇ (6 + n, *b).
+    the articulated inertias that M⁻¹ needs (U (n, 6, *b), D (n, *b)). art given (from a
+    call at the same bodies): the linear solve ζ̇ = M⁻¹ τ (bias forces, velocity products
+    and friction dropped), reusing them. τ (6 + n, *b) -> ζ̇ (6 + n, *b).
     """
-    n = len(bodies) - 1
+    vehicle, links = bodies
     linear = art is not None
-    if linear:
-        IA0, U, D = art
-    else:
-        IA = [b.I for b in bodies]
-        U, D = [None] * (n + 1), [None] * (n + 1)
-    pA = [None if linear else b.bias for b in bodies]      # None: zero (linear solve)
     tau_v, tau_j = jnp.split(tau, [6])
-    tau_q = (None,) + (sp.parts(tau_j) if n else ())        # tau_q[i]: joint i's torque (1-based)
-    u = [None] * (n + 1)
-    for i in range(n, 0, -1):
-        b = bodies[i]
-        if not linear:
-            U[i] = _I_S(IA[i], b.S)                        # U = I^A S
-            D[i] = _S_dot(b.S, U[i])                       # D = S^T U
-            Ia = IA[i] - sp.outer(U[i], U[i]) / D[i]       # I^a = I^A − U U^T / D
-            IA[i - 1] = IA[i - 1] + sp.inertia_to_parent(Ia, b.R, b.p)
-        u[i] = tau_q[i]                                    # u = τ − τ_f − S^T p^A
-        if not linear:
-            u[i] = u[i] - b.tau_f
-        if pA[i] is not None:
-            u[i] = u[i] - _S_dot(b.S, pA[i])
-        pa = U[i] * (u[i] / D[i])[None]                    # p^a = p^A + I^a c + U u / D
-        if not linear:
-            pa = pa + pA[i] + sp.matvec(Ia, b.c)
-        elif pA[i] is not None:
-            pa = pa + pA[i]
-        up = sp.force_to_parent(b.R, b.p, pa)
-        pA[i - 1] = up if pA[i - 1] is None else pA[i - 1] + up
-        if linear:
-            pA[i - 1], u[i] = _barrier((pA[i - 1], u[i]))
-        else:
-            IA[i - 1], pA[i - 1], U[i], D[i], u[i] = _barrier((IA[i - 1], pA[i - 1], U[i], D[i], u[i]))
+    if links is None:
+        IA0 = art[0] if linear else vehicle.I
+        a = sp.solve_spd(IA0, tau_v if linear else tau_v - vehicle.bias)
+        return a, (IA0, None, None)
+    batch = jnp.ones_like(tau_v[0] * links.bias[0, 0] * links.R[0, 0, 0])       # (*b) of every operand
+    unroll = _unroll(tau)
+
     if not linear:
-        IA0 = IA[0]
-    a = sp.solve_spd(IA0, tau_v if pA[0] is None else tau_v - pA[0])   # a_0 = (I^A_0)^-1 (τ_v − p^A_0)
-    out = [a]
-    for i in range(1, n + 1):
-        b = bodies[i]
-        a_p = sp.motion_to_child(b.R, b.p, a)              # a' = X a_λ + c
+        def inward(carry, x):
+            """Articulated inertia and bias of link i from its child's contributions."""
+            IA_c, pA_c = carry
+            b, tq = x
+            IA, pA = b.I + IA_c, b.bias + pA_c
+            U = _I_S(IA, b.S)                                  # U = I^A S
+            D = _S_dot(b.S, U)                                 # D = Sᵀ U
+            Ia = IA - sp.outer(U, U) / D                       # I^a = I^A − U Uᵀ / D
+            u = tq - b.tau_f - _S_dot(b.S, pA)                 # u = τ − τ_f − Sᵀ p^A
+            pa = pA + sp.matvec(Ia, b.c) + U * (u / D)[None]   # p^a = p^A + I^a c + U u / D
+            up = _barrier((sp.inertia_to_parent(Ia, b.R, b.p), sp.force_to_parent(b.R, b.p, pa)))
+            return up, (U, D, u)
+        init = (jnp.zeros((6, 6) + batch.shape, batch.dtype), jnp.zeros((6,) + batch.shape, batch.dtype))
+        (IA_up, pA_up), (U, D, u) = jax.lax.scan(inward, init, (links, tau_j), reverse=True, unroll=unroll)
+        IA0, pA0 = vehicle.I + IA_up, vehicle.bias + pA_up
+    else:
+        IA0, U, D = art
+
+        def inward(pA_c, x):
+            b, tq, U_i, D_i = x
+            u = tq - _S_dot(b.S, pA_c)                         # u = τ − Sᵀ p^A
+            pa = pA_c + U_i * (u / D_i)[None]                  # p^a = p^A + U u / D
+            return _barrier(sp.force_to_parent(b.R, b.p, pa)), u
+        pA0, u = jax.lax.scan(inward, jnp.zeros((6,) + batch.shape, batch.dtype), (links, tau_j, U, D),
+                              reverse=True, unroll=unroll)
+    a0 = sp.solve_spd(IA0, tau_v - pA0)                        # a_0 = (I^A_0)^-1 (τ_v − p^A_0)
+
+    def outward(a_parent, x):
+        b, U_i, D_i, u_i = x
+        a_p = sp.motion_to_child(b.R, b.p, a_parent)           # a' = X a_λ + c
         if not linear:
             a_p = a_p + b.c
-        qdd = (u[i] - sp.dot(U[i], a_p)) / D[i]            # q̈ = (u − U^T a') / D
-        a, qdd = _barrier((a_p + _S_times(b.S, qdd, a_p), qdd))
-        out.append(qdd[None])
-    return jnp.concatenate(out), (IA0, U, D)
+        qdd = (u_i - sp.dot(U_i, a_p)) / D_i                   # q̈ = (u − Uᵀ a') / D
+        return _barrier((a_p + _S_times(b.S, qdd, a_p), qdd))
+    _, qdd = jax.lax.scan(outward, a0 * batch, (links, U, D, u), unroll=unroll)
+    return jnp.concatenate([a0 * batch, qdd]), (IA0, U, D)
 
 
 @jax.custom_jvp
@@ -294,5 +344,7 @@ def _forward_jvp(primals, tangents):
 def forward_dynamics(model: Model, state: State, tau, current: Current | None = None):
     """ABA: ζ̇ = M⁻¹ (τ − h), τ (6 + n, *b) applied as given -> ζ̇ (6 + n, *b).
     Derivatives by the implicit-function theorem (module notes)."""
-    bodies = [dataclasses.replace(b, v=None) for b in _bodies(model, state, current)]   # twists: in bias, c
+    vehicle, links = _bodies(model, state, current)
+    # twists are not needed (they are in bias and c)
+    bodies = (dataclasses.replace(vehicle, v=None), None if links is None else dataclasses.replace(links, v=None))
     return _forward(bodies, tau)
