@@ -1,11 +1,14 @@
 """The `uvms` command line: outputs of each command, and bad input -> exit 2 with one line."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from sweeps.cli import main
+
+MODEL = str(Path(__file__).parent / "models" / "phoenix_2link.toml")   # plumbing: the two-link test model
 
 
 def run(capsys, *argv):
@@ -47,12 +50,12 @@ def test_malformed_model_file_exits_2(capsys, tmp_path):
 
 
 def test_simulate_writes_outputs(capsys, tmp_path):
-    rc, out, err = run(capsys, "simulate", "--scenario", "S1", "--controller", "proposed", "--duration", "0.2",
-                       "--out", str(tmp_path), "--quiet")
+    rc, out, err = run(capsys, "simulate", "--model", MODEL, "--scenario", "S1", "--controller", "proposed",
+                       "--duration", "0.2", "--out", str(tmp_path), "--quiet")
     assert rc == 0, err
     met = json.loads((tmp_path / "metrics.json").read_text())
     traj = np.load(tmp_path / "trajectory.npz")
-    assert traj["p"].shape == (20, 3) and traj["q"].shape == (20, 6) and traj["tau_applied"].shape == (20, 12)
+    assert traj["p"].shape == (20, 3) and traj["q"].shape == (20, 2) and traj["tau_applied"].shape == (20, 8)
     assert traj["theta_hat"].shape == (20, 4)
     # J1 is the integral of |e_x| over the recorded samples (left Riemann sum, dt = 0.01)
     assert met["J1"] == pytest.approx(np.sum(np.abs(traj["e_pose"][:, 0])) * 0.01, rel=1e-4)
@@ -142,8 +145,8 @@ def test_bad_mission_names_exit_2(capsys, argv, needle):
 def test_simulate_s3_with_gains_file_writes_metrics_and_figures(capsys, tmp_path):
     gains = tmp_path / "g.toml"
     gains.write_text("[smc]\nK6 = [0.5, 0.5, 0.5, 1, 1, 1]\n[joints]\nKp_q = 1500\n")
-    rc, _, err = run(capsys, "simulate", "--scenario", "S3", "--controller", "smc", "--gains", str(gains),
-                     "--duration", "0.3", "--out", str(tmp_path), "--quiet")
+    rc, _, err = run(capsys, "simulate", "--model", MODEL, "--scenario", "S3", "--controller", "smc", "--gains",
+                     str(gains), "--duration", "0.3", "--out", str(tmp_path), "--quiet")
     assert rc == 0, err
     met = json.loads((tmp_path / "metrics.json").read_text())
     assert set(met) == {f"J{i}" for i in range(1, 9)} | {"loss", "diverged"} and met["diverged"] is False

@@ -1,6 +1,7 @@
 """`uvms montecarlo`: draws, perturbed models, outputs and bad input."""
 
 import json
+from pathlib import Path
 
 import jax.numpy as jnp
 import numpy as np
@@ -9,6 +10,8 @@ import pytest
 import uvms_jax as u
 from sweeps.cli import main
 from sweeps.montecarlo import perturb
+
+MODEL = str(Path(__file__).parent / "models" / "phoenix_2link.toml")   # plumbing: the two-link test model
 
 
 def run(capsys, *argv):
@@ -33,8 +36,8 @@ def test_perturb_scales_and_payload():
 
 
 def test_montecarlo_two_controllers_same_draws(capsys, tmp_path):
-    rc, _, err = run(capsys, "montecarlo", "--scenario", "S1", "--controllers", "proposed,smc", "--samples", "3",
-                     "--duration", "0.2", "--out", str(tmp_path), "--quiet")
+    rc, _, err = run(capsys, "montecarlo", "--model", MODEL, "--scenario", "S1", "--controllers", "proposed,smc",
+                     "--samples", "3", "--chunk", "2", "--duration", "0.1", "--out", str(tmp_path), "--quiet")
     assert rc == 0, err
     s = json.loads((tmp_path / "summary.json").read_text())
     for k in [f"J{i}" for i in range(1, 9)] + ["loss"]:
@@ -47,8 +50,9 @@ def test_montecarlo_two_controllers_same_draws(capsys, tmp_path):
     assert [r[2:7] for r in rows[:3]] == [r[2:7] for r in rows[3:]]
     assert (tmp_path / "boxplots.png").stat().st_size > 5000
     # the same seed gives the same numbers
-    rc, _, _ = run(capsys, "montecarlo", "--scenario", "S1", "--controllers", "proposed,smc", "--samples", "3",
-                   "--duration", "0.2", "--out", str(tmp_path / "again"), "--quiet")
+    rc, _, _ = run(capsys, "montecarlo", "--model", MODEL, "--scenario", "S1", "--controllers", "proposed,smc",
+                   "--samples", "3", "--chunk", "2", "--duration", "0.1", "--out", str(tmp_path / "again"),
+                   "--quiet")
     assert (tmp_path / "again" / "samples.csv").read_text() == "\n".join(lines) + "\n"
 
 
@@ -88,7 +92,8 @@ def test_current_yaw_turns_the_current_about_the_vertical():
 
 
 def test_montecarlo_resumes_after_interruption(capsys, tmp_path):
-    argv = ["montecarlo", "--scenario", "S1", "--samples", "5", "--chunk", "2", "--duration", "0.1", "--quiet"]
+    argv = ["montecarlo", "--model", MODEL, "--scenario", "S1", "--samples", "5", "--chunk", "2", "--duration", "0.1",
+            "--quiet"]
     assert run(capsys, *argv, "--out", str(tmp_path / "full"))[0] == 0
     full = (tmp_path / "full" / "samples.csv").read_text()
     assert len(full.splitlines()) == 6

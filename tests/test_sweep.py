@@ -27,7 +27,8 @@ method = "grid"
 [sweep.gains.K_s]
 values = [500, 1000, 2000, 4000, 8000]
 """
-FLAGS = ["--duration", "0.1", "--chunk", "2", "--quiet"]
+MODEL = str(Path(__file__).parent / "models" / "phoenix_2link.toml")   # plumbing: the two-link test model
+FLAGS = ["--model", MODEL, "--duration", "0.1", "--chunk", "2", "--quiet"]
 
 
 def _one_line_error(capsys, argv, needle):
@@ -151,7 +152,7 @@ def test_chunks_one_program_padding_and_stats(full_run):
     assert (d / "full" / "scatter_loss.png").exists() and (d / "full" / "manifest.json").exists()
     # the same compiled program from row 1 on: chunks [1,2], [3,4] (no padding) give the same
     # rows as [0,1], [2,3], [4,pad] did -> padding and chunk position do not change a row
-    m = build(uvms_jax.load_preset(uvms_jax.DEFAULT_PRESET), "S2", "proposed", None, 0.1, jnp.float32)
+    m = build(uvms_jax.load_model_file(MODEL), "S2", "proposed", None, 0.1, jnp.float32)
     table = np.array([[500.0], [1000.0], [2000.0], [4000.0], [8000.0]])
     before = batch.TRACES["count"]
     rows = [r for _, rs in batch.evaluate(m, table, ["K_s"], 2, 2, start=1) for r in rs]

@@ -11,6 +11,7 @@ import csv
 import dataclasses
 import json
 import math
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -28,6 +29,7 @@ from tuning.params import GainOption, GainSpace, TuningError
 from uvms_jax import scenarios
 from uvms_jax.controllers import proposed
 
+MODEL = str(Path(__file__).parent / "models" / "phoenix_2link.toml")   # CLI plumbing: the two-link test model
 SPEC = scenarios.DisturbanceSpec(current_scale=0.2, current_phase=0.5, current_yaw=0.3, noise_pos=0.005,
                                  noise_att=0.002, init_pos=0.1)
 
@@ -202,7 +204,8 @@ def run_cli(capsys, *argv):
 
 def test_cli_tune_writes_readable_outputs(capsys, tmp_path):
     out = tmp_path / "t"
-    rc, so, err = run_cli(capsys, "tune", "--duration", "0.2", "--seeds", "2", "--steps", "3", "--holdout", "3",
+    rc, so, err = run_cli(capsys, "tune", "--model", MODEL, "--duration", "0.2", "--seeds", "2", "--steps", "3",
+                          "--holdout", "3",
                           "--mode", "forward", "--free", "K_s,K_lambda", "--tie", "identity", "--out", str(out),
                           "--x64", "--baselines", "random,cmaes", "--budget-factor", "2", "--population", "4")
     assert rc == 0, err
@@ -213,7 +216,7 @@ def test_cli_tune_writes_readable_outputs(capsys, tmp_path):
     s2 = rep["scenarios"]["S2"]
     assert set(s2) == {"initial", "tuned", "loss_change"} and rep["rollouts"] == 3 * 2
     assert rep["margins"]["tuned"]["m_1"] > 0
-    tables = read_gains_file(out / "gains.toml", 6)
+    tables = read_gains_file(out / "gains.toml", 2)
     assert set(tables) == {"proposed", "joints"}
     np.testing.assert_allclose(np.asarray(tables["proposed"].K_s), rep["tuned_gains"]["K_s"])
     assert (out / "loss.png").stat().st_size > 5000 and (out / "margins.png").stat().st_size > 5000
@@ -227,14 +230,15 @@ def test_cli_tune_writes_readable_outputs(capsys, tmp_path):
         assert best == sorted(best, reverse=True)                     # best-so-far never rises
     assert rep["baselines"]["random"]["rollouts"] <= 12 and (out / "baselines.png").exists()
     # another command reads the tuned gains
-    rc, _, err = run_cli(capsys, "simulate", "--gains", str(out / "gains.toml"), "--duration", "0.05",
+    rc, _, err = run_cli(capsys, "simulate", "--model", MODEL, "--gains", str(out / "gains.toml"), "--duration", "0.05",
                          "--out", str(tmp_path / "sim"), "--quiet")
     assert rc == 0, err
 
 
 def test_cli_pareto_front(capsys, tmp_path):
     out = tmp_path / "p"
-    rc, _, err = run_cli(capsys, "tune", "--duration", "0.1", "--seeds", "2", "--steps", "2", "--holdout", "2",
+    rc, _, err = run_cli(capsys, "tune", "--model", MODEL, "--duration", "0.1", "--seeds", "2", "--steps", "2",
+                         "--holdout", "2",
                          "--mode", "forward", "--free", "K_s", "--tie", "identity", "--pareto", "2",
                          "--weights", "J1=1,J2=1,J3=1", "--out", str(out), "--x64", "--quiet")
     assert rc == 0, err
