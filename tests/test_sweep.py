@@ -195,7 +195,7 @@ def test_resume_after_truncation(full_run, capsys):
 # --- subprocesses: kill -9 and resume; 2 host devices vs 1 -------------------------------
 
 def _env(tmp, devices, throttle=0.0):
-    env = dict(os.environ)
+    env = {k: v for k, v in os.environ.items() if k != "UVMS_NO_CACHE"}    # the children share a cache
     env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={devices}"
     env["JAX_COMPILATION_CACHE_DIR"] = str(tmp / "jax_cache")
     env["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
