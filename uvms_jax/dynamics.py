@@ -96,14 +96,27 @@ def _body_bias(I_RB, M_A, v, vc, ac, wrench_ext, wet):
 # program: simulate, table, sweep, Monte Carlo, tuning) they stay ROLLED: the program holds
 # one copy of the link code, which cuts compile time ~3x and runs as fast or faster. With
 # trailing batch axes (the elementwise layout of `uvms bench`, arrays of thousands of lanes)
-# they are UNROLLED, where XLA fusing across links is worth ~2x in throughput
-# (`benchmarks/compile_cost.py`). Same arithmetic either way.
+# they are UNROLLED (a Python loop), where XLA fusing across links is worth ~2x in throughput
+# (`benchmarks/compile_cost.py`), and so are eager calls. Same arithmetic either way.
 UNROLL_BATCHED = True
 
 
 def _unroll(x) -> bool:
-    """Unroll the link scans when x (k, *b) has trailing batch axes (see above)."""
-    return UNROLL_BATCHED and jnp.ndim(x) > 1
+    """Unroll the link scans when x (k, *b) has trailing batch axes (see above), and when
+    called eagerly (x concrete): an eager `lax.scan` compiles a new program at every call."""
+    return (UNROLL_BATCHED and jnp.ndim(x) > 1) or not isinstance(x, jax.core.Tracer)
+
+
+def _scan(f, carry, xs, reverse=False, unroll=False):
+    """`lax.scan(f, carry, xs, reverse=reverse)`, or with `unroll` the same as a Python loop
+    over the leading axis (outputs stacked)."""
+    if not unroll:
+        return jax.lax.scan(f, carry, xs, reverse=reverse)
+    n = jax.tree_util.tree_leaves(xs)[0].shape[0]
+    ys = [None] * n
+    for i in (reversed(range(n)) if reverse else range(n)):
+        carry, ys[i] = f(carry, jax.tree_util.tree_map(lambda x: x[i], xs))
+    return carry, jax.tree_util.tree_map(lambda *y: jnp.stack(y), *ys)
 
 
 _LINK_FIELDS = ("joint_R", "joint_p", "axis", "mass", "com", "inertia", "volume", "cob", "added_mass",
@@ -181,7 +194,7 @@ def _bodies(model: Model, state: State, current: Current | None):
     xs["q"], xs["qd"] = state.q, state.qd * jnp.ones_like(state.q)
     one = jnp.ones_like(state.nu[0])
     carry0 = (v, k * one, vc * one, ac * one)
-    _, links = jax.lax.scan(link, carry0, xs, unroll=_unroll(state.nu))
+    _, links = _scan(link, carry0, xs, unroll=_unroll(state.nu))
     return vehicle, links
 
 
@@ -210,8 +223,8 @@ def _rnea(bodies, zeta_dot):
 
     a0b = a0 * jnp.ones_like(f0)
     unroll = _unroll(zeta_dot)
-    _, f = jax.lax.scan(outward, a0b, (links, a_j), unroll=unroll)
-    f_up, tau_q = jax.lax.scan(inward, jnp.zeros_like(f[0]), (links, f), reverse=True, unroll=unroll)
+    _, f = _scan(outward, a0b, (links, a_j), unroll=unroll)
+    f_up, tau_q = _scan(inward, jnp.zeros_like(f[0]), (links, f), reverse=True, unroll=unroll)
     return jnp.concatenate([f0 + f_up, tau_q * jnp.ones_like(f_up[:1])])
 
 
@@ -286,7 +299,7 @@ def _aba(bodies, tau, art=None):
             up = _barrier((sp.inertia_to_parent(Ia, b.R, b.p), sp.force_to_parent(b.R, b.p, pa)))
             return up, (U, D, u)
         init = (jnp.zeros((6, 6) + batch.shape, batch.dtype), jnp.zeros((6,) + batch.shape, batch.dtype))
-        (IA_up, pA_up), (U, D, u) = jax.lax.scan(inward, init, (links, tau_j), reverse=True, unroll=unroll)
+        (IA_up, pA_up), (U, D, u) = _scan(inward, init, (links, tau_j), reverse=True, unroll=unroll)
         IA0, pA0 = vehicle.I + IA_up, vehicle.bias + pA_up
     else:
         IA0, U, D = art
@@ -296,8 +309,8 @@ def _aba(bodies, tau, art=None):
             u = tq - _S_dot(b.S, pA_c)                         # u = τ − Sᵀ p^A
             pa = pA_c + U_i * (u / D_i)[None]                  # p^a = p^A + U u / D
             return _barrier(sp.force_to_parent(b.R, b.p, pa)), u
-        pA0, u = jax.lax.scan(inward, jnp.zeros((6,) + batch.shape, batch.dtype), (links, tau_j, U, D),
-                              reverse=True, unroll=unroll)
+        pA0, u = _scan(inward, jnp.zeros((6,) + batch.shape, batch.dtype), (links, tau_j, U, D),
+                       reverse=True, unroll=unroll)
     a0 = sp.solve_spd(IA0, tau_v - pA0)                        # a_0 = (I^A_0)^-1 (τ_v − p^A_0)
 
     def outward(a_parent, x):
@@ -307,7 +320,7 @@ def _aba(bodies, tau, art=None):
             a_p = a_p + b.c
         qdd = (u_i - sp.dot(U_i, a_p)) / D_i                   # q̈ = (u − Uᵀ a') / D
         return _barrier((a_p + _S_times(b.S, qdd, a_p), qdd))
-    _, qdd = jax.lax.scan(outward, a0 * batch, (links, U, D, u), unroll=unroll)
+    _, qdd = _scan(outward, a0 * batch, (links, U, D, u), unroll=unroll)
     return jnp.concatenate([a0 * batch, qdd]), (IA0, U, D)
 
 
