@@ -12,7 +12,9 @@ One control period at t_k = k dt (the state x_k is the one at t_k):
     acc     = metrics_update(acc, e(x_k, ref_k), τ_k[:6])            (J_8 uses the APPLIED τ_v)
 
 e is the vehicle pose error (kind "vehicle") or [tip position error; vehicle attitude
-error] (kind "tip", tip from `kinematics.end_effector_pose`). The Gauss–Markov current
+error] (kind "tip", tip from `kinematics.end_effector_pose`); a stacked scenario of kind
+"mixed" (`scenarios.stack`, for vmap) takes either per lane by its tip_task, and on its
+vehicle lanes the planner's reference is not used (its state is held). The Gauss–Markov current
 state lives in the carry; dist.key splits into a measurement and a current stream, and
 step k uses `fold_in(stream, k + 1)` resp. `fold_in(stream, k)` (measurement 0 is the
 controller's initial one), so a run is a pure function of its key and a longer horizon
