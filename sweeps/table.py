@@ -75,8 +75,8 @@ class Job:
     scenario shown). The controllers are members of one `controllers.switch` (the lane's
     index picks one), the scenarios one `scenarios.stack` (kind "mixed": S3's lanes run
     the IK planner and score the tip), and the lanes are vmapped and sharded over the
-    devices. The program depends on the model's structure, dtype, dt and duration only,
-    so any subset of scenarios, controllers and β grid reuses it."""
+    devices. The program depends on the model's structure, dtype, dt, duration and the
+    number of lanes only: every gain value and scenario number is an argument."""
     lanes: list            # [(scenario, controller, beta or None)]
     missions: dict         # (scenario, controller) -> Mission (host-side data of the lane)
     steps: int
