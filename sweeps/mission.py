@@ -77,16 +77,17 @@ def build(model, scenario: str, controller: str, gains_file=None, duration=None,
 
 
 _RUNNERS: dict = {}
+_SWITCH: dict = {}
 
 
 def switch_controller():
     """Every vehicle controller of CONTROLLERS as members of one `controllers.switch`, with
     the joint PID: the controller of programs that run several controllers (one per process)."""
-    if "switch" not in _RUNNERS:
+    if not _SWITCH:
         from uvms_jax.controllers import common, joint_pid, switch
-        _RUNNERS["switch"] = common.combine(switch.make([controller_module(c).make() for c in CONTROLLERS]),
-                                            joint_pid.make())
-    return _RUNNERS["switch"]
+        _SWITCH["controller"] = common.combine(switch.make([controller_module(c).make() for c in CONTROLLERS]),
+                                               joint_pid.make())
+    return _SWITCH["controller"]
 
 
 def switch_gains(missions: dict, controller: str, vehicle=None):
