@@ -3,7 +3,7 @@
 Reference (Fossen, Handbook of Marine Craft Hydrodynamics and Motion Control, 2011,
 ch. 3, 6, 7 and 10), written here from the textbook equations, not from the package:
 
-    M_RB ν̇ + C_RB(ν) ν + M_A ν̇_r + C_A(ν_r) ν_r + D(ν_r) ν_r + g(η) = τ
+    M_RB ν̇ + C_RB(ν) ν + M_A ν̇_r + C_A(ν_r) ν_r + D(ν_r) ν_r + g(η) = τ + τ_FK
 
     M_RB = [[m I, −m S(r_g)], [m S(r_g), I_o]]                          (3.44)
     C_RB(ν) = [[0, −m S(ν1) − m S(S(ν2) r_g)],
@@ -13,6 +13,11 @@ ch. 3, 6, 7 and 10), written here from the textbook equations, not from the pack
     D(ν_r) = D_L + D_Q diag(|ν_r|)
     g(η) from W, B, r_g, r_b and the Euler angles (φ, θ, ψ)              (4.6)
     ν_r = ν − ν_c,  ν_c = [Rᵀ v_c; 0],  ν̇_c = [Rᵀ v̇_c − S(ν2) Rᵀ v_c; 0]  (irrotational current)
+    τ_FK = [ρ∇ Rᵀ v̇_c; r_b × ρ∇ Rᵀ v̇_c]   the pressure gradient of the accelerating water
+                                          (Froude–Krylov), ∇ = B / (ρ g) the displaced volume
+
+Under the current model "relative" the flow's acceleration is dropped: M_A ν̇ instead of
+M_A ν̇_r, and no τ_FK.
 
 The model data are read from the preset's TOML table (not from the built model), so
 `io`'s parallel-axis and buoyancy conversions are checked too. Term by term at random
@@ -110,12 +115,19 @@ class FossenVehicle:
         vb = R.T @ v_c
         return np.concatenate([vb, np.zeros(3)]), np.concatenate([R.T @ a_c - S(nu[3:]) @ vb, np.zeros(3)])
 
-    def bias(self, eta, nu, v_c=np.zeros(3), a_c=np.zeros(3), damping=True, restoring=True):
-        """h = C_RB(ν)ν + C_A(ν_r)ν_r + D(ν_r)ν_r + g(η) − M_A ν̇_c, so that M ν̇ + h = τ."""
+    def froude_krylov(self, R, a_c):
+        F = self.B / self.g * (R.T @ a_c)                       # ρ∇ Rᵀ v̇_c
+        return np.concatenate([F, np.cross(self.r_b, F)])
+
+    def bias(self, eta, nu, v_c=np.zeros(3), a_c=np.zeros(3), damping=True, restoring=True, flow=True):
+        """h = C_RB(ν)ν + C_A(ν_r)ν_r + D(ν_r)ν_r + g(η) − M_A ν̇_c − τ_FK, so that M ν̇ + h = τ
+        (flow=False: current model "relative", without −M_A ν̇_c − τ_FK)."""
         R = rot_zyx(*eta[3:])
         nc, nc_dot = self.nu_c(R, nu, v_c, a_c)
         nu_r = nu - nc
-        h = self.C_RB(nu) @ nu + self.C_A(nu_r) @ nu_r - self.M_A @ nc_dot
+        h = self.C_RB(nu) @ nu + self.C_A(nu_r) @ nu_r
+        if flow:
+            h = h - self.M_A @ nc_dot - self.froude_krylov(R, a_c)
         if damping:
             h = h + self.D(nu_r) @ nu_r
         if restoring:
@@ -189,8 +201,9 @@ def state_of(eta, nu):
                    q=jnp.zeros(0), qd=jnp.zeros(0))
 
 
-def current_of(v_c, a_c):
-    return U.Current(velocity=jnp.asarray(v_c), acceleration=jnp.asarray(a_c))
+def current_of(v_c, a_c, current_model="fossen"):
+    return U.Current(velocity=jnp.asarray(v_c), acceleration=jnp.asarray(a_c),
+                     flow_forces=jnp.asarray(U.types.flow_forces_of(current_model)))
 
 
 def close(actual, expected, scale=None):
@@ -250,15 +263,19 @@ def test_damping(case):
             close(d, ref.D(nu_r) @ nu_r)
 
 
-def test_current_effects(case):
-    """What a current adds (no damping): C_A(ν_r)ν_r − C_A(ν)ν − M_A ν̇_c, with
-    ν̇_c = d/dt [Rᵀ v_c; 0] (the body rotates under a time-varying current)."""
+@pytest.mark.parametrize("current_model", ["fossen", "relative"])
+def test_current_effects(case, current_model):
+    """What a current adds (no damping): C_A(ν_r)ν_r − C_A(ν)ν − M_A ν̇_c − τ_FK, with
+    ν̇_c = d/dt [Rᵀ v_c; 0] (the body rotates under a time-varying current); under
+    "relative" C_A(ν_r)ν_r − C_A(ν)ν only."""
     model, ref = case
     m0 = no_damping(model)
+    flow = current_model == "fossen"
     for eta, nu, v_c, a_c in samples(5):
         s = state_of(eta, nu)
-        delta = np.asarray(U.bias_forces(m0, s, current_of(v_c, a_c))) - np.asarray(U.bias_forces(m0, s))
-        expected = (ref.bias(eta, nu, v_c, a_c, damping=False, restoring=False)
+        delta = (np.asarray(U.bias_forces(m0, s, current_of(v_c, a_c, current_model)))
+                 - np.asarray(U.bias_forces(m0, s)))
+        expected = (ref.bias(eta, nu, v_c, a_c, damping=False, restoring=False, flow=flow)
                     - ref.bias(eta, nu, damping=False, restoring=False))
         scale = np.max(np.abs(expected)) + np.max(np.abs(ref.C_A(nu) @ nu))
         close(delta, expected, scale=scale)

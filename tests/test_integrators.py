@@ -5,6 +5,7 @@ accuracy against a fine RK4 reference (float64)."""
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -103,6 +104,47 @@ def test_rk4_fourth_order(model):
         assert 3.7 < o < 4.3
     for tr in trajs:
         assert np.max(np.abs(np.linalg.norm(np.asarray(tr.quat), axis=1) - 1.0)) < QUAT_UNIT
+
+
+def _sinusoidal_current(t):
+    """A fast, strong sinusoidal current (inertial frame) and its exact derivative."""
+    amp, w, phase = jnp.array([0.6, -0.4, 0.5]), 2 * np.pi * jnp.array([0.5, 0.7, 0.3]), jnp.array([0.3, 1.0, 2.0])
+    return U.Current(velocity=amp * jnp.sin(w * t + phase), acceleration=amp * w * jnp.cos(w * t + phase))
+
+
+@functools.partial(jax.jit, static_argnames="held")
+def _chunk_in_current(model, x, dt, t0, held):
+    """CHUNK RK4 steps from t0 in the sinusoidal current: evaluated at each stage's time, or
+    (held=True) held at its value at the start of each step."""
+    tau = jnp.zeros(model.nv, x.nu.dtype)
+
+    def body(x, k):
+        t = t0 + k * dt
+        current = _sinusoidal_current(t) if held else _sinusoidal_current
+        return integrators.step(model, x, tau, dt, current, "rk4", t=t), None
+    return jax.lax.scan(body, x, jnp.arange(CHUNK, dtype=x.nu.dtype))[0]
+
+
+def test_rk4_fourth_order_in_a_sinusoidal_current(model):
+    """A time-varying current is evaluated at every RK4 stage's own time, so RK4 keeps its
+    4th order (measured ≥ 3.8); held over each step (the old zero-order hold) it drops to
+    1st order, which shows the test can fail."""
+    m = smooth(model)
+    s0 = initial_state(m.n_joints)
+    duration = 5.0
+
+    def final(h, held):
+        x = s0
+        for i in range(int(round(duration / (h * CHUNK)))):
+            x = _chunk_in_current(m, x, h, i * CHUNK * h, held)
+        return flat(x)
+
+    ref = final(0.02 / 16, False)
+    for held, bounds in ((False, (3.8, 4.3)), (True, (0.8, 1.3))):
+        errs = [np.max(np.abs(final(h, held) - ref)) for h in (0.02, 0.01, 0.005)]
+        orders = [np.log2(errs[i] / errs[i + 1]) for i in range(2)]
+        print("held" if held else "stage times", ["%.2e" % e for e in errs], ["%.2f" % o for o in orders])
+        assert all(bounds[0] < o < bounds[1] for o in orders), orders
 
 
 def test_semi_implicit_euler_first_order(model):

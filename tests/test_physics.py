@@ -457,3 +457,84 @@ def test_forward_dynamics_derivatives_match_the_aba(model):
     dz_tau = jax.jvp(lambda t: ours(s, t, cur), (tau,), (direction[1],))[1]
     dz_tau0 = jax.jvp(lambda t: plain(s, t, cur), (tau,), (direction[1],))[1]
     assert rel_err(dz_tau, dz_tau0) < REL_IDENTITY
+
+
+# --- an accelerating current: added mass and Froude–Krylov ---------------------------------
+# Closed forms at an instant where every body moves with the water (ν_r = 0, ω = 0, q̇ = 0),
+# so damping, drag and every velocity product vanish and only the flow's acceleration a_c acts:
+#   (m + M_A) a = (ρV + M_A) a_c + (W − B) k          (a body whose COM and COB coincide)
+# float64 linear algebra on 6x6 (vehicle) or (6+n)x(6+n) systems: round-off ~1e-14.
+REL_CLOSED_FORM = 1e-6
+
+
+def _sphere(m, rho_V, added, gravity=0.0):
+    """A vehicle-only model: a sphere of mass m, displaced mass ρV, isotropic added mass, COM
+    and COB at the origin (gravity 0: no weight or buoyancy, the flow forces alone)."""
+    rho = 1000.0
+    spec = {"model": {"name": "sphere", "rho": rho, "gravity": gravity},
+            "vehicle": {"mass": m, "inertia_com": [0.4 * m * 0.01] * 3, "volume": rho_V / rho,
+                        "added_mass": [added] * 3 + [0.0] * 3}}
+    return U.build_model(spec)
+
+
+def _moving_with_the_water(model, rng, v_c, att=(0.4, -0.3, 1.1)):
+    """State whose every body moves with a uniform current v_c: ν = [Rᵀ v_c; 0], q̇ = 0."""
+    quat = U.spatial.euler_to_quat(jnp.asarray(att))
+    R = np.asarray(U.spatial.quat_to_rot(quat))
+    n = model.n_joints
+    return U.State(p=jnp.asarray(rng.normal(size=3)), quat=quat,
+                   nu=jnp.asarray(np.concatenate([R.T @ v_c, np.zeros(3)])),
+                   q=jnp.asarray(rng.uniform(-1.0, 1.0, n)), qd=jnp.zeros(n)), R
+
+
+@pytest.mark.parametrize("m, rho_V", [(1000.0, 1000.0), (1400.0, 1000.0), (600.0, 1000.0)])
+@pytest.mark.parametrize("current_model", ["fossen", "relative"])
+def test_sphere_in_an_accelerating_current(m, rho_V, current_model):
+    """A sphere (M_A = ½ ρV) at rest in water at rest that starts to accelerate: under
+    "fossen" (m + ½ρV) a = (ρV + ½ρV) a_c, so a neutrally buoyant one moves with the water
+    (a = a_c, not a_c / 3 as with added mass alone); under "relative" nothing acts (a = 0)."""
+    model = _sphere(m, rho_V, 0.5 * rho_V)
+    rng = np.random.default_rng(21)
+    a_c = np.array([0.3, -0.2, 0.5])
+    s, R = _moving_with_the_water(model, rng, np.zeros(3))
+    cur = U.Current(velocity=jnp.zeros(3), acceleration=jnp.asarray(a_c),
+                    flow_forces=jnp.asarray(U.types.flow_forces_of(current_model)))
+    nu_dot = np.asarray(U.forward_dynamics(model, s, jnp.zeros(6), cur))
+    gain = (1.5 * rho_V) / (m + 0.5 * rho_V) if current_model == "fossen" else 0.0
+    expected = np.concatenate([gain * (R.T @ a_c), np.zeros(3)])
+    assert np.max(np.abs(nu_dot - expected)) <= REL_CLOSED_FORM * np.max(np.abs(a_c))
+
+
+def _neutral(model, rng):
+    """The model with every body neutrally buoyant (ρV = m, and W = B for the vehicle) and its
+    COB at its COM; anisotropic added mass with off-diagonal coupling on the vehicle."""
+    v, a = model.vehicle, model.arm
+    A = rng.normal(size=(6, 6))
+    M_A = np.asarray(v.added_mass) + 0.05 * float(v.mass) * (A @ A.T)
+    v = dataclasses.replace(v, volume=v.mass / model.rho, weight=v.mass * model.gravity, cob=v.com,
+                            added_mass=jnp.asarray(M_A))
+    a = dataclasses.replace(a, volume=a.mass / model.rho, cob=a.com)
+    return dataclasses.replace(model, vehicle=v, arm=a)
+
+
+@pytest.mark.parametrize("name", ["phoenix_smart3s", "bluerov2_heavy_alpha5"])
+def test_neutral_uvms_moves_with_an_accelerating_current(name):
+    """Every body neutrally buoyant with COB = COM, tilted, moving with a uniform current that
+    accelerates at a_c: the whole UVMS moves with the water, ζ̇ = [Rᵀ a_c; 0; 0] for the
+    vehicle and every link (each link's Froude–Krylov and added-mass forces exactly carry
+    it); under "relative" it lags (the test can fail)."""
+    rng = np.random.default_rng(22)
+    model = _neutral(U.load_preset(name), rng)
+    v_c, a_c = np.array([0.4, -0.3, 0.2]), np.array([0.25, 0.15, -0.35])
+    s, R = _moving_with_the_water(model, rng, v_c)
+    expected = np.concatenate([R.T @ a_c, np.zeros(3 + model.n_joints)])
+    tau = jnp.zeros(model.nv)
+    for current_model in ("fossen", "relative"):
+        cur = U.Current(velocity=jnp.asarray(v_c), acceleration=jnp.asarray(a_c),
+                        flow_forces=jnp.asarray(U.types.flow_forces_of(current_model)))
+        zeta_dot = np.asarray(U.forward_dynamics(model, s, tau, cur))
+        err = np.max(np.abs(zeta_dot - expected)) / np.max(np.abs(a_c))
+        if current_model == "fossen":
+            assert err <= REL_CLOSED_FORM
+        else:
+            assert err > 0.1

@@ -5,8 +5,11 @@
   allocated as f = T⁺ τ_v, each thrust clipped to [f_min, f_max], and τ_v = T f
   is what is applied (then the box limits still hold).
 
-`saturate` is exact (a clip); `saturate_smooth` replaces the clip by a smooth one
-(softplus corners of width `width` relative to the limit) for gradient tuning.
+`saturate` is exact (a clip); `saturate_smooth` replaces the clip by a smooth one for
+gradient tuning: softplus corners whose `width` is the gap the smooth clip leaves AT the
+limit, relative to the limit (half the range): with the default 0.005 it gives 99.5 % of
+τ_max at τ = τ_max, and above the limit the gap closes exponentially, so the smooth and the
+exact plant agree to ≤ 0.5 % of τ_max from the limit on.
 """
 
 from __future__ import annotations
@@ -17,11 +20,16 @@ from . import spatial as sp
 from .types import Model
 
 
+SMOOTH_WIDTH = 0.005     # gap of the smooth clip at the limit, relative to the limit
+
+
 def _clip(x, lo, hi, width=None):
+    """clip(x, lo, hi), or its smooth version lo + s_w(x − lo) − s_w(x − hi) with the softplus
+    s_w(z) = w log(1 + e^{z/w}). At x = hi it gives hi − w log 2 (+ a term of order e^{−2r/w}),
+    so w = width · r / log 2 with r = (hi − lo)/2 puts the gap at `width` of the limit."""
     if width is None:
         return jnp.clip(x, lo, hi)
-    # smooth clip: lo + softplus_w(x - lo) - softplus_w(x - hi), w scaled by the range
-    w = width * (hi - lo)
+    w = width * 0.5 * (hi - lo) / jnp.log(2.0)
     sp_ = lambda z: w * jnp.logaddexp(0.0, z / w)
     return lo + sp_(x - lo) - sp_(x - hi)
 
@@ -53,6 +61,6 @@ def saturate(model: Model, tau, width=None):
     return _finite_box(tau, tau_max, width)
 
 
-def saturate_smooth(model: Model, tau, width=0.05):
+def saturate_smooth(model: Model, tau, width=SMOOTH_WIDTH):
     """Smooth (differentiable everywhere) version of `saturate`."""
     return saturate(model, tau, width=width)

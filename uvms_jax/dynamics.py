@@ -7,9 +7,11 @@ Equation of motion, generalised velocity ζ = [ν; q̇] (6 + n):
 Each body (index 0 = vehicle, i = 1..n links) carries its rigid-body inertia and
 its added mass (both 6x6 about the body origin); the bias force of a body is
 
-    p_i = v_i ×* (I_RB v_i) + v_r ×* (M_A v_r) − M_A a_flow − f_restoring − f_drag
+    p_i = v_i ×* (I_RB v_i) + v_r ×* (M_A v_r) − w (M_A a_flow + f_FK) − f_restoring − f_drag
 
-(Kirchhoff form for added mass, drag and added mass on the relative twist v_r).
+(Kirchhoff form for added mass, drag and added mass on the relative twist v_r; f_FK the
+Froude–Krylov wrench ρ V a_c at the centre of buoyancy; w = Current.flow_forces, 1 for the
+current model "fossen", 0 for "relative").
 Algorithms: RNEA (inverse dynamics, bias forces), CRBA (mass matrix) and the
 articulated-body algorithm ABA (forward dynamics, O(n), no global solve). All
 functions follow the leading-component layout of `spatial` and work with or
@@ -80,15 +82,16 @@ def _barrier(x):
     return jax.lax.optimization_barrier(x)
 
 
-def _body_bias(I_RB, M_A, v, vc, ac, wrench_ext, wet):
-    """p = v ×* (I_RB v) + [v_r ×* (M_A v_r) − M_A a_flow] − f_ext."""
+def _body_bias(I_RB, M_A, v, vc, ac, wrench_ext, wet, flow, rho_volume, cob):
+    """p = v ×* (I_RB v) + [v_r ×* (M_A v_r) − w M_A a_flow] − w f_FK − f_ext, w = flow."""
     bias = sp.force_cross(v, sp.matvec(I_RB, v)) - wrench_ext
     if wet:
         lin, ang = sp.halves(v)
         v_r = jnp.concatenate([lin - vc, ang])
         # body-frame rate of the flow twist [R^T v_c; 0]:  −ω × (R^T v_c) + R^T v̇_c
-        a_flow = jnp.concatenate([-sp.cross(ang, vc) + ac, jnp.zeros_like(vc)])
+        a_flow = flow * jnp.concatenate([-sp.cross(ang, vc) + ac, jnp.zeros_like(vc)])
         bias = bias + hydro.added_mass_force(M_A, v_r, a_flow)
+        bias = bias - hydro.froude_krylov(flow * rho_volume, cob, ac)      # f_FK = ρ V a_c at r_b
     return bias
 
 
@@ -140,10 +143,11 @@ def _bodies(model: Model, state: State, current: Current | None):
     k = R_IB[2]                                   # R^T [0,0,1]: 'down' in body coordinates
     if current is None:
         vc = jnp.zeros_like(state.nu[:3])
-        ac = vc
+        ac, flow = vc, jnp.zeros_like(state.nu[0])
     else:
         vc = sp.matTvec(R_IB, current.velocity * jnp.ones_like(state.nu[:3]))
         ac = sp.matTvec(R_IB, current.acceleration * jnp.ones_like(state.nu[:3]))
+        flow = current.flow_forces * jnp.ones_like(state.nu[0])
 
     v = state.nu
     I_RB = sp.rigid_inertia(veh.mass, veh.com, veh.inertia)
@@ -153,7 +157,8 @@ def _bodies(model: Model, state: State, current: Current | None):
         nu_r = jnp.concatenate([lin - vc, ang])
         ext = ext + hydro.vehicle_damping(veh.damping_linear, veh.damping_quadratic, nu_r)
     vehicle = _Body(R=R_IB, p=None, v=v, c=jnp.zeros_like(v), S=None, I=I_RB + veh.added_mass,
-                    bias=_body_bias(I_RB, veh.added_mass, v, vc, ac, ext, wet), tau_f=None)
+                    bias=_body_bias(I_RB, veh.added_mass, v, vc, ac, ext, wet, flow, model.rho * veh.volume,
+                                    veh.cob), tau_f=None)
     if model.n_joints == 0:
         return vehicle, None
 
@@ -187,7 +192,8 @@ def _bodies(model: Model, state: State, current: Current | None):
             ext = ext + hydro.link_drag(x["drag_linear"], x["drag_quadratic"], x["drag_quadratic_norm"],
                                         x["drag_point"], v_r)
             tau_f = tau_f + x["friction_coulomb"] * jnp.tanh(qdi / model.coulomb_width)
-        bias, tau_f, k, vc, ac = _barrier((_body_bias(I_RB, M_A, v, vc, ac, ext, wet), tau_f, k, vc, ac))
+        bias = _body_bias(I_RB, M_A, v, vc, ac, ext, wet, flow, model.rho * x["volume"], x["cob"])
+        bias, tau_f, k, vc, ac = _barrier((bias, tau_f, k, vc, ac))
         return (v, k, vc, ac), _Body(R=R, p=p, v=v, c=c, S=S, I=I_RB + M_A, bias=bias, tau_f=tau_f)
 
     xs = {f: getattr(arm, f) for f in _LINK_FIELDS}

@@ -3,7 +3,8 @@
 All wrenches are in Fossen order [F; M] about the body-frame origin, in body
 coordinates, and are the forces the water and gravity *apply* to the body (the
 dynamics subtract them). Currents enter through the relative twist
-ν_r = ν − [R^T v_c; 0] (irrotational, uniform current).
+ν_r = ν − [R^T v_c; 0] (irrotational, uniform current) and, when the flow accelerates,
+through the added-mass and Froude–Krylov forces of that acceleration (`types.Current`).
 """
 
 from __future__ import annotations
@@ -64,6 +65,18 @@ def added_mass_force(M_A, nu_r, a_flow_free):
     a_flow_free (6, *b) is the body-frame rate of the flow twist [R^T v_c; 0].
     """
     return sp.force_cross(nu_r, sp.matvec(M_A, nu_r)) - sp.matvec(M_A, a_flow_free)
+
+
+def froude_krylov(rho_volume, cob, a_c):
+    """Pressure-gradient (Froude–Krylov) wrench of a uniformly accelerating flow.
+
+    The water's pressure gradient ∇p = −ρ a_c pushes the displaced volume like the fluid it
+    replaces: F = ρ V a_c at the centre of buoyancy r_b, with its moment r_b × F. a_c (3, *b)
+    is the water's inertial acceleration in body coordinates (R^T v̇_c). With the added-mass
+    term −M_A a_flow it makes a neutrally buoyant body move with the water:
+    (m + M_A) a = (ρV + M_A) a_c.
+    """
+    return point_force_wrench(rho_volume * a_c, cob)
 
 
 def coriolis(M, nu):

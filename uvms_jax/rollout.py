@@ -8,7 +8,8 @@ One control period at t_k = k dt (the state x_k is the one at t_k):
     meas_k  = Measurement(measure(x_k) [+ noise], τ_applied,k−1)
     τ_cmd   = controller.step(gains, c_k, nominal, meas_k, ref_k, dt)
     τ_k     = saturate(model, τ_cmd)                    (saturate_smooth when smooth=True)
-    x_k+1   = integrators.step(model, x_k, τ_k, dt, current(t_k))    (current held over dt)
+    x_k+1   = integrators.step(model, x_k, τ_k, dt, t ↦ current(t), t=t_k)   (the current at
+              every integrator stage's own time; its Gauss–Markov part held over dt)
     acc     = metrics_update(acc, e(x_k, ref_k), τ_k[:6])            (J_8 uses the APPLIED τ_v)
 
 e is the vehicle pose error (kind "vehicle") or [tip position error; vehicle attitude
@@ -40,7 +41,7 @@ import jax.numpy as jnp
 
 from . import kinematics, scenarios
 from . import spatial as sp
-from .actuators import saturate, saturate_smooth
+from .actuators import SMOOTH_WIDTH, saturate, saturate_smooth
 from .checkpoint import checkpointed_scan
 from .controllers.base import Controller, Measurement
 from .integrators import DEFAULT_METHOD, DEFAULT_SUBSTEPS, step as plant_step
@@ -48,7 +49,7 @@ from .metrics import DELTA, WIDTH_MAX, metrics_final, metrics_init, metrics_upda
 from .types import Model, State, _pytree, cast
 
 DIVERGE_BOUND = 1e3     # |p| [m], |ν| [m/s, rad/s], |q|, |q̇| beyond this count as divergence
-SAT_WIDTH = 0.05        # smooth-saturation corner width, relative to the limit
+SAT_WIDTH = SMOOTH_WIDTH   # smooth saturation: its gap at the limit, relative to the limit
 
 
 class Planner(NamedTuple):
@@ -222,8 +223,10 @@ def simulate(model: Model, controller: Controller, gains, nominal, scn: scenario
             ref, plan = plan_step(c.plan, meas, ref, tip_ref)
         tau_cmd, ctrl = controller.step(gains, c.ctrl, nominal, meas, ref, dt)
         tau = saturate_smooth(model, tau_cmd, sat_width) if smooth else saturate(model, tau_cmd)
-        cur = scenarios.current(scn, t, dist, c.gm if dist is not None else None)
-        x_new = plant_step(model, x, tau, dt, cur, method, substeps)
+        gm_k = c.gm if dist is not None else None
+        current_at = lambda s: scenarios.current(scn, s, dist, gm_k)
+        cur = current_at(t)
+        x_new = plant_step(model, x, tau, dt, current_at, method, substeps, t=t)
         gm = c.gm
         if dist is not None:
             gm = scenarios.gm_step(dist, c.gm, jax.random.fold_in(key_gm, k), dt)

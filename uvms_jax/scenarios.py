@@ -31,7 +31,9 @@ reference stays at its set-point (= the initial pose by default, attitude held) 
 joints at q0 until an inverse-kinematics layer replaces them.
 
 Currents (inertial frame): v_c = s · cur_amp ∘ sin(2π cur_freq t + cur_phase + δφ) + cur_bias + x_gm,
-with s, δφ from a `Disturbance` (1 and 0 by default) and x_gm a Gauss–Markov state.
+with s, δφ from a `Disturbance` (1 and 0 by default) and x_gm a Gauss–Markov state. How
+the current acts on the bodies is the scenario's current model (`make(current_model=...)`,
+leaf flow_forces): "fossen" (default) or "relative".
 """
 
 from __future__ import annotations
@@ -45,7 +47,7 @@ from jax.ad_checkpoint import checkpoint_name
 
 from . import spatial as sp
 from .controllers.base import Reference
-from .types import Current, State, _pytree, static
+from .types import CURRENT_MODELS, Current, State, _pytree, flow_forces_of, static
 
 NOISE = "noise"          # checkpoint name of the measurement-noise draws (see `measure`)
 
@@ -84,6 +86,7 @@ class Scenario:
     dq0: jax.Array            # (6,) initial joint offset from q0 [rad]
     qd0: jax.Array            # (6,) initial joint rates
     tip_task: jax.Array       # () 1 for kind "tip", 0 for "vehicle": what kind "mixed" reads
+    flow_forces: jax.Array    # () 1: current model "fossen", 0: "relative" (`make`'s current_model)
     name: str = static("")
     kind: str = static("vehicle")     # "vehicle" (J_1..J_3 on the vehicle) | "tip" (on the tip)
                                       # | "mixed" (`stack`: each lane's tip_task decides)
@@ -97,6 +100,7 @@ class Scenario:
 
 
 STATIC_FIELDS = ("name", "kind", "dt", "duration")
+DEFAULT_CURRENT_MODEL = "fossen"
 KINDS = ("vehicle", "tip")
 MIXED = "mixed"
 
@@ -140,11 +144,14 @@ def _check_keys(name, kw):
             raise ValueError(f"unknown override {k!r} for scenario {name} (fields: {', '.join(fields)})")
 
 
-def make(name: str, dtype=None, **overrides) -> Scenario:
+def make(name: str, dtype=None, current_model: str = DEFAULT_CURRENT_MODEL, **overrides) -> Scenario:
     """The registered scenario `name` ("S1" | "S2" | "S3") with field overrides.
 
     Overrides replace defaults (scalars broadcast to the field's shape); an unknown name
-    or field, a bad kind or a wrong shape is a one-line ValueError.
+    or field, a bad kind or a wrong shape is a one-line ValueError. current_model: how the
+    current acts (`types.Current`): "fossen" (relative velocity plus the added-mass and
+    Froude–Krylov forces of the flow's acceleration) or "relative" (the paper's reading:
+    through the relative velocity only).
     """
     key = name.upper() if isinstance(name, str) else name
     if key not in REGISTRY:
@@ -159,8 +166,11 @@ def make(name: str, dtype=None, **overrides) -> Scenario:
     dtype = dtype or jnp.zeros(()).dtype
     if "tip_task" in overrides:
         raise ValueError(f"scenario {key}: tip_task follows the kind; set kind instead")
+    if "flow_forces" in overrides:
+        raise ValueError(f"scenario {key}: flow_forces follows current_model; set current_model instead")
     kw["tip_task"] = 1.0 if kw["kind"] == "tip" else 0.0
-    ref = {**_defaults(), "tip_task": 0.0}
+    kw["flow_forces"] = flow_forces_of(current_model)
+    ref = {**_defaults(), "tip_task": 0.0, "flow_forces": 1.0}
     for k, v in ref.items():
         shape = jnp.shape(jnp.asarray(v))
         a = jnp.asarray(kw[k], dtype)
@@ -172,6 +182,11 @@ def make(name: str, dtype=None, **overrides) -> Scenario:
         kw[k] = a
     kw["dt"], kw["duration"] = float(kw["dt"]), float(kw["duration"])
     return Scenario(**kw)
+
+
+def current_model_of(scn: Scenario) -> str:
+    """The current model name of an unbatched scenario ("fossen" | "relative")."""
+    return CURRENT_MODELS[0] if float(scn.flow_forces) > 0.5 else CURRENT_MODELS[1]
 
 
 def stack(scns) -> Scenario:
@@ -371,7 +386,7 @@ def current(scn: Scenario, t, dist: Disturbance | None = None, gm=None) -> Curre
         v, a = sp.matvec(R, v), sp.matvec(R, a)
     if gm is not None:
         v, a = v + gm, a - gm / dist.gm_tau
-    return Current(velocity=v, acceleration=a)
+    return Current(velocity=v, acceleration=a, flow_forces=scn.flow_forces)
 
 
 def gm_step(dist: Disturbance, x, key, dt):

@@ -162,17 +162,35 @@ class State:
         return jnp.concatenate([self.nu, self.qd])
 
 
+CURRENT_MODELS = ("fossen", "relative")
+
+
 @_pytree
 class Current:
-    """Irrotational water current in the inertial frame: velocity v_c (3,) and its time
-    derivative (3,). Enters the dynamics through the relative velocity ν_r = ν − [R^T v_c; 0]."""
+    """Irrotational, uniform water current in the inertial frame: velocity v_c (3,) and its
+    time derivative a_c = v̇_c (3,).
+
+    It enters the dynamics through the relative velocity ν_r = ν − [R^T v_c; 0] (damping,
+    drag, added-mass Coriolis) and, weighted by flow_forces (), through the forces of the
+    accelerating water on every body: the added-mass term M_A a_flow and the Froude–Krylov
+    (pressure-gradient) force ρ V R^T a_c at the centre of buoyancy. flow_forces = 1 is
+    current model "fossen" (Fossen's model of a body in an accelerating flow), 0 is "relative" (the paper's and Simurv's
+    reading: the current acts only through ν_r)."""
     velocity: jax.Array
     acceleration: jax.Array
+    flow_forces: jax.Array = 1.0
 
     @staticmethod
     def still(dtype=None):
         z = jnp.zeros(3, dtype or jnp.zeros(()).dtype)
-        return Current(velocity=z, acceleration=z)
+        return Current(velocity=z, acceleration=z, flow_forces=jnp.ones((), z.dtype))
+
+
+def flow_forces_of(current_model: str) -> float:
+    """The Current.flow_forces weight of a current model name ("fossen" 1, "relative" 0)."""
+    if current_model not in CURRENT_MODELS:
+        raise ValueError(f"unknown current model {current_model!r} (choose from {', '.join(CURRENT_MODELS)})")
+    return 1.0 if current_model == "fossen" else 0.0
 
 
 def broadcast_model(model: Model, batch_ndim: int) -> Model:
