@@ -54,13 +54,26 @@ def _common(p: argparse.ArgumentParser, model=True):
                    help="do not use the persistent compilation cache (also UVMS_NO_CACHE=1)")
 
 
-def _mission_flags(p: argparse.ArgumentParser):
+CURRENT_MODELS = ("fossen", "relative")      # = uvms_jax.types.CURRENT_MODELS (no jax import here)
+
+
+def current_model_flag(p: argparse.ArgumentParser):
+    """--current-model, on every mission command."""
+    p.add_argument("--current-model", default=None, choices=CURRENT_MODELS,
+                   help="how the water current acts: fossen (default: relative velocity in damping and "
+                        "Coriolis, plus the added-mass and Froude-Krylov forces of the flow's "
+                        "acceleration) | relative (the paper's and Simurv's reading: through the relative "
+                        "velocity only)")
+
+
+def _mission_flags(p: argparse.ArgumentParser, controller_help="proposed (default) | pid | smc | robust"):
     p.add_argument("--scenario", default="S2", help="S1 | S2 | S3 (default S2)")
-    p.add_argument("--controller", default="proposed", help="proposed (default) | pid | smc | robust")
+    p.add_argument("--controller", default="proposed", help=controller_help)
     p.add_argument("--gains", default=None, metavar="FILE",
                    help="gains TOML: tables [proposed] [pid] [smc] [robust] [joints]; "
                         "missing gains keep the paper's values")
     p.add_argument("--duration", type=float, default=None, help="mission length [s] (default: the scenario's 50 s)")
+    current_model_flag(p)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -76,7 +89,13 @@ def build_parser() -> argparse.ArgumentParser:
                                    "paper's Figs. 4-7. Gains default to the paper's.")
     _common(s)
     _mission_flags(s)
-    s.add_argument("--seed", type=int, default=None, help="disturbance seed (default 0)")
+    s.add_argument("--uncertainty", default=None, metavar="FILE",
+                   help="disturbance spreads TOML ([uncertainty.NAME] value = x, the disturbance quantities "
+                        "of uvms montecarlo, as uvms tune reads them); without it the paper's deterministic "
+                        "disturbances")
+    s.add_argument("--seed", type=int, default=None,
+                   help="disturbance seed of the --uncertainty draw (default 0; needs --uncertainty): "
+                        "jax.random.PRNGKey(seed), as uvms sweep draws its disturbance seed s")
 
     t = sub.add_parser("table", help="the paper's Table 1: 4 controllers x S1-S3; table1.csv, table1.md",
                        description="Run every controller on every scenario with the paper's gains (or "
@@ -90,6 +109,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--duration", type=float, default=None, help="mission length [s] (default 50)")
     t.add_argument("--beta-grid", default="0,0.001,0.01,0.1",
                    help="β values to choose from (default 0,0.001,0.01,0.1; one value skips the sweep)")
+    current_model_flag(t)
 
     b = sub.add_parser("bench", help="plant steps per second vs batch size; writes bench.json",
                        description="Open-loop plant throughput (one step = one control period of 0.01 s "
@@ -124,6 +144,7 @@ def build_parser() -> argparse.ArgumentParser:
     _common(w)
     w.add_argument("--chunk", type=int, default=None, help="gain sets per compiled batch (default 256)")
     w.add_argument("--seeds", type=int, default=None, help="seeds per gain set (default: the design's)")
+    current_model_flag(w)
     w.add_argument("--duration", type=float, default=None, help="mission length [s] (default: the scenario's 50 s)")
     w.add_argument("--distributed", action="store_true",
                    help="several hosts: call jax.distributed.initialize() first (auto-detected on a "
@@ -141,8 +162,11 @@ def build_parser() -> argparse.ArgumentParser:
                                     "on the same draws. --uncertainty FILE names a distribution per "
                                     "quantity (see sweeps/montecarlo.py); without it a documented default.")
     _common(mc)
-    _mission_flags(mc)
-    mc.add_argument("--controllers", default="proposed", help="comma-separated controllers on the same draws")
+    _mission_flags(mc, controller_help="synonym of --controllers")
+    mc.set_defaults(controller=None)           # --controller / --controllers: see controllers_of
+    mc.add_argument("--controllers", default=None,
+                    help="comma-separated controllers on the same draws (default proposed; "
+                         "--controller is a synonym)")
     mc.add_argument("--uncertainty", default=None, metavar="FILE", help="uncertainty spec TOML")
     mc.add_argument("--samples", type=int, default=None, help="number of samples (default: the spec's, or 64)")
     mc.add_argument("--seed", type=int, default=None, help="seed of the draws (default: the spec's, or 0)")
@@ -152,10 +176,17 @@ def build_parser() -> argparse.ArgumentParser:
     _common(add_tune(sub))
 
     e = sub.add_parser("export-urdf", help="write the model as URDF (with hydrodynamic parameters)",
+                       conflict_handler="resolve",      # its own --out help below
                        description="Write a URDF of the model that round-trips through `--model FILE.urdf` "
-                                   "and loads in rigid-body tools (Pinocchio, ROS). Hydrodynamic parameters "
-                                   "go in <uvms:...> extension elements that other parsers ignore.")
+                                   "bit for bit (numbers at float64, shortest exact decimals) and loads in "
+                                   "rigid-body tools (Pinocchio, ROS). Hydrodynamic parameters go in "
+                                   "<uvms:...> extension elements that other parsers ignore. --out DIR "
+                                   "writes DIR/<model>.urdf (DIR is created, as for every command); an "
+                                   "--out ending in .urdf is the file itself.")
     _common(e)
+    e.add_argument("--out", default=None, metavar="DIR|FILE.urdf",
+                   help="output directory (created): writes DIR/<model>.urdf; a path ending in .urdf "
+                        "is the file to write. A path that exists as the other kind is an error (exit 2)")
     e.add_argument("--no-hydro", action="store_true", help="omit the hydrodynamic extension elements")
 
     c = sub.add_parser("cache", help="the persistent compilation cache: info | clear",

@@ -42,8 +42,10 @@ def make_controller(name: str):
     return common.combine(controller_module(name).make(), joint_pid.make())
 
 
-def build(model, scenario: str, controller: str, gains_file=None, duration=None, dtype=None) -> Mission:
-    """A Mission from names (UsageError on unknown names or bad gains)."""
+def build(model, scenario: str, controller: str, gains_file=None, duration=None, dtype=None,
+          current_model=None) -> Mission:
+    """A Mission from names (UsageError on unknown names or bad gains); current_model
+    "fossen" (None: the default) | "relative" (`uvms_jax.types.Current`)."""
     import jax.numpy as jnp
     import uvms_jax as u
     from uvms_jax import ik, scenarios
@@ -56,6 +58,8 @@ def build(model, scenario: str, controller: str, gains_file=None, duration=None,
     model = u.cast(model, dtype)
     n = model.n_joints
     overrides = {} if duration is None else {"duration": float(duration)}
+    if current_model is not None:
+        overrides["current_model"] = current_model
     try:
         scn = scenarios.make(scenario, dtype=dtype, **overrides)
     except ValueError as e:

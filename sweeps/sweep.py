@@ -53,9 +53,10 @@ def _complete_rows(path: Path, header: list) -> int:
     return len(lines) - 1
 
 
-def _resolved(design, args, model, dtype, seeds, duration):
+def _resolved(design, args, model, dtype, seeds, duration, current_model):
     r = design.resolved()
     r.update({"seeds": seeds, "duration": duration, "model": model.name, "dtype": dtype,
+              "current_model": current_model,
               "disturbance_seeds": list(range(design.seed, design.seed + seeds))})
     return r
 
@@ -63,6 +64,7 @@ def _resolved(design, args, model, dtype, seeds, duration):
 def run(args) -> int:
     import jax
     import jax.numpy as jnp
+    from uvms_jax import scenarios
     from . import batch
     from .mission import build
     from .output import device, versions, write_json
@@ -80,11 +82,11 @@ def run(args) -> int:
     seeds = args.seeds or design.seeds
     dtype = jnp.float64 if args.x64 else jnp.float32
     model = resolve_model(args)
-    mission = build(model, design.scenario, design.controller, None, args.duration, dtype)
+    mission = build(model, design.scenario, design.controller, None, args.duration, dtype, args.current_model)
     N = design.table.shape[0]
     chunk = min(args.chunk or DEFAULT_CHUNK, N)
     resolved = _resolved(design, args, model, jnp.dtype(dtype).name, seeds,
-                         float(mission.scenario.duration))
+                         float(mission.scenario.duration), scenarios.current_model_of(mission.scenario))
     header = design.columns + batch.stat_columns(design.controller)
 
     out = Path(args.out)

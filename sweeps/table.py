@@ -82,7 +82,7 @@ class Job:
     steps: int
 
     @staticmethod
-    def make(model, scen, ctrls, betas, gains_file, duration, dtype) -> "Job":
+    def make(model, scen, ctrls, betas, gains_file, duration, dtype, current_model=None) -> "Job":
         lanes = []
         shown = list(scen)
         if "proposed" in ctrls and len(betas) > 1:
@@ -94,7 +94,7 @@ class Job:
                         lanes.append((s, c, None))
                 else:
                     lanes += [(s, c, b) for b in betas]
-        missions = {(s, c): build(model, s, c, gains_file, duration, dtype)
+        missions = {(s, c): build(model, s, c, gains_file, duration, dtype, current_model)
                     for s in shown for c in CONTROLLERS}
         return Job(lanes=lanes, missions=missions, steps=next(iter(missions.values())).scenario.steps)
 
@@ -198,7 +198,7 @@ def run(args) -> int:
     out = out_dir(args, "runs/table")
     t_start = time.perf_counter()
     say(f"uvms table: {model.name}, scenarios {','.join(scen)}, controllers {','.join(ctrls)}")
-    job = Job.make(model, scen, ctrls, betas, args.gains, args.duration, dtype)
+    job = Job.make(model, scen, ctrls, betas, args.gains, args.duration, dtype, args.current_model)
     say(f"  {job.n_lanes} missions as one program (compiled once, or loaded from the cache)")
     t0 = time.perf_counter()
     inputs = job.arguments()

@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .cli import UsageError, resolve_model
+from .cli import CURRENT_MODELS, UsageError, current_model_flag, resolve_model
 from .output import out_dir, write_json, write_manifest
 
 HOLDOUT_OFFSET = 1_000_000       # held-out seeds: seed + HOLDOUT_OFFSET + i (never used in tuning)
@@ -42,7 +42,7 @@ DEFAULTS = {
     "checkpoint": 1, "free": None, "tie": "axis", "weights": "J1=1,J2=1,J3=1,J4=1,J5=1,J6=1",
     "risk": "mean", "cvar_alpha": 0.25, "stability_weight": 10.0, "margin_fraction": 0.1, "r_max": None,
     "eps_theta": 1e8, "patience": 15, "time_limit": None, "holdout": 64, "baselines": "",
-    "budget_factor": 5.0, "population": 16, "pareto": 0, "uncertainty": None,
+    "budget_factor": 5.0, "population": 16, "pareto": 0, "uncertainty": None, "current_model": "fossen",
 }
 
 
@@ -60,6 +60,7 @@ def add_parser(sub):
     t.add_argument("--controller", default=None, help="proposed (default) | pid | smc | robust")
     t.add_argument("--gains", default=None, metavar="FILE", help="starting gains TOML (default: the paper's)")
     t.add_argument("--duration", type=float, default=None, help="mission length [s] (default 50)")
+    current_model_flag(t)
     t.add_argument("--seeds", type=int, default=None, help="disturbance seeds per step (default 8)")
     t.add_argument("--seed", type=int, default=None, help="first tuning seed (default 0)")
     t.add_argument("--steps", type=int, default=None, help="optimiser steps at most (default 60)")
@@ -143,6 +144,8 @@ def resolve(args) -> dict:
         v = cfg[k]
         if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0)):
             raise UsageError(f"--{k.replace('_', '-')} must be a positive number, got {v!r}")
+    if cfg["current_model"] not in CURRENT_MODELS:
+        raise UsageError(f"--current-model must be one of {', '.join(CURRENT_MODELS)}, got {cfg['current_model']!r}")
     cfg["weights"] = parse_weights(cfg["weights"])
     cfg["scenarios"] = [s.strip() for s in str(cfg["scenario"]).split(",") if s.strip()]
     cfg["free"] = None if not cfg["free"] else [s.strip() for s in str(cfg["free"]).split(",") if s.strip()]
@@ -221,7 +224,8 @@ def run(args) -> int:
     t_all = time.perf_counter()
     dtype = jnp.float64 if args.x64 else jnp.float32
     base = resolve_model(args)
-    missions = [build(base, s, cfg["controller"], cfg["gains"], cfg["duration"], dtype) for s in cfg["scenarios"]]
+    missions = [build(base, s, cfg["controller"], cfg["gains"], cfg["duration"], dtype, cfg["current_model"])
+                for s in cfg["scenarios"]]
     spec = disturbance_spec(cfg["uncertainty"])
     out = out_dir(args, f"runs/tune-{'-'.join(cfg['scenarios'])}-{cfg['controller']}")
     try:
