@@ -108,32 +108,13 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--gains", default=None, metavar="FILE", help="gains TOML (missing gains: the paper's)")
     t.add_argument("--duration", type=float, default=None, help="mission length [s] (default 50)")
     t.add_argument("--beta-grid", default="0,0.001,0.01,0.1",
-                   help="β values to choose from (default 0,0.001,0.01,0.1; one value skips the sweep)")
+                   help="β values to choose from on perturbed draws of S1 and S2 (default 0,0.001,0.01,0.1; "
+                        "one value skips the sweep)")
+    t.add_argument("--beta", type=float, default=None, help="fix β (no sweep; wins over --beta-grid)")
     current_model_flag(t)
 
-    b = sub.add_parser("bench", help="plant steps per second vs batch size; writes bench.json",
-                       description="Open-loop plant throughput (one step = one control period of 0.01 s "
-                                   "with all its sub-steps) after compilation, median of --repeats runs, "
-                                   "with compile time reported separately, against a per-step NumPy "
-                                   "loop of the same model with Pinocchio for the rigid-body terms, "
-                                   "measured in the same process.")
-    _common(b)
-    b.add_argument("--batches", default="1,64,1024,8192", help="comma-separated batch sizes ('' skips the plant rows)")
-    b.add_argument("--dtypes", default="float32,float64", help="comma-separated: float32, float64")
-    b.add_argument("--steps", type=int, default=200, help="control periods per timed run (default 200)")
-    b.add_argument("--repeats", type=int, default=5, help="timed runs per point; the median is reported")
-    b.add_argument("--integrator", default=DEFAULT_METHOD, choices=METHODS,
-                   help=f"plant integrator (default {DEFAULT_METHOD})")
-    b.add_argument("--substeps", type=int, default=DEFAULT_SUBSTEPS,
-                   help=f"plant sub-steps per control period (default {DEFAULT_SUBSTEPS})")
-    b.add_argument("--baseline-steps", type=int, default=100,
-                   help="steps of the NumPy + Pinocchio baseline loop (0 skips it)")
-    b.add_argument("--closed-loop", action="store_true",
-                   help="also time closed-loop S2 missions (proposed) through the sweep engine vs one by one")
-    b.add_argument("--cl-sets", type=int, default=1000, help="closed loop: gain sets (default 1000)")
-    b.add_argument("--cl-seeds", type=int, default=4, help="closed loop: seeds per set (default 4)")
-    b.add_argument("--cl-duration", type=float, default=50.0, help="closed loop: mission length [s] (default 50)")
-    b.add_argument("--cl-single", type=int, default=4, help="closed loop: missions timed one by one (default 4)")
+    from .bench import add_parser as add_bench          # bench's flags and their defaults live there
+    _common(add_bench(sub))
 
     w = sub.add_parser("sweep", help="gain sets x seeds from a design TOML: results.csv, manifest.json, heat map",
                        description="Evaluate every gain set of a design (grid, random or Latin hypercube "

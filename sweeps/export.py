@@ -1,21 +1,50 @@
-"""`uvms export-urdf`: the model as a URDF file."""
+"""`uvms export-urdf`: the model as a URDF file.
+
+--out rule: a path ending in ``.urdf`` (no trailing slash) is the file to write; any other
+path is a directory, created if needed, that receives ``<model name>.urdf``, as every
+command's --out is a directory. A path that exists as the wrong kind (a file where a
+directory is needed, or a directory named like the file) is a UsageError (exit 2) before
+any work. The model is resolved at float64 (scoped, JAX's default dtype is left alone),
+so the file carries its numbers exactly."""
 
 from __future__ import annotations
 
+import os
+import re
 from pathlib import Path
 
 from .cli import UsageError, resolve_model
 
 
+def out_target(out: str) -> tuple[Path, str | None]:
+    """(directory, file name, or None for '<model>.urdf') of --out; UsageError when a
+    path exists as the wrong kind."""
+    as_file = out.lower().endswith(".urdf") and not out.endswith(("/", os.sep))
+    path = Path(out)
+    if as_file and path.is_dir():
+        raise UsageError(f"--out {out}: is a directory (a path ending in .urdf names the file to write)")
+    directory = path.parent if as_file else path
+    for p in (directory, *directory.parents):      # the nearest existing ancestor must be a directory
+        if p.exists() or p.is_symlink():
+            if not p.is_dir():
+                raise UsageError(f"--out {out}: {p} exists and is not a directory "
+                                 "(--out is a directory, or a file name ending in .urdf)")
+            break
+    return directory, (path.name if as_file else None)
+
+
 def run(args) -> int:
     if not args.out:
-        raise UsageError("export-urdf needs --out FILE.urdf")
+        raise UsageError("export-urdf needs --out DIR (writes DIR/<model>.urdf) or --out FILE.urdf")
+    directory, name = out_target(args.out)
+    import jax
     from uvms_jax import urdf
-    model = resolve_model(args)
-    out = Path(args.out)
+    with jax.enable_x64(True):          # float64 leaves for this model only (the default is float32)
+        model = resolve_model(args)
+    out = directory / (name or re.sub(r"[^\w.-]", "_", model.name or "model") + ".urdf")
     if out.is_dir():
-        out = out / f"{model.name or 'model'}.urdf"
-    out.parent.mkdir(parents=True, exist_ok=True)
+        raise UsageError(f"--out {args.out}: {out} is a directory")
+    directory.mkdir(parents=True, exist_ok=True)
     urdf.export_urdf(model, out, hydro=not args.no_hydro)
     if not args.quiet:
         print(f"wrote {out} ({model.name}, {model.n_joints} joints)")

@@ -5,9 +5,14 @@ the paper's side by side, the best controller per column in each, and whether th
 agree) and manifest.json. Every mission of the table is a lane of ONE compiled program
 (`Job`): the controllers as members of a `controllers.switch`, the scenarios stacked.
 
-β, which the paper does not give, is chosen by a small sweep (`--beta-grid`) on S1 and
-S2 (the proposed controller, lanes of the same program): the value with the smallest
-sum of J1..J6 over both, each normalised by its β = 0 value.
+β, which the paper does not give, is fixed with `--beta` or chosen by a small sweep
+(`--beta-grid`) on S1 and S2 (the proposed controller, lanes of the same program): the
+value with the smallest sum of J1..J6 over both, each normalised by its β = 0 value. The
+sweep runs on perturbed missions (`BETA_SEEDS` draws of `BETA_SPREAD`: initial pose,
+current amplitude and phase, as scenario numbers), not on the deterministic missions the
+table reports, so that β is not chosen on the numbers it is judged by.
+
+A diverged run is never the best of a column: it is marked (†) and left out of the ranking.
 """
 
 from __future__ import annotations
@@ -63,6 +68,22 @@ def _names(text, allowed, flag):
 
 
 BETA_SCENARIOS = ("S1", "S2")          # β is chosen on these (the paper's set-point and tracking)
+BETA_SEEDS = (1, 2)                    # ... on these perturbed draws (the table reports none)
+# σ of the β-choice perturbations: initial position [m] and Euler angles [rad], log-scale of
+# the current amplitudes, current phases [rad]
+BETA_SPREAD = dict(p0=0.1, att0=0.02, cur_scale=0.2, cur_phase=0.5)
+
+
+def perturbed(scn, seed):
+    """The scenario with its initial pose and current perturbed by draw `seed` of BETA_SPREAD
+    (host-side NumPy; the same numbers in every process)."""
+    import jax.numpy as jnp
+    rng = np.random.default_rng(seed)
+    n = lambda: jnp.asarray(rng.normal(size=3), scn.p0.dtype)
+    sp = BETA_SPREAD
+    return dataclasses.replace(scn, p0=scn.p0 + sp["p0"] * n(), att0=scn.att0 + sp["att0"] * n(),
+                               cur_amp=scn.cur_amp * jnp.exp(sp["cur_scale"] * n()),
+                               cur_phase=scn.cur_phase + sp["cur_phase"] * n())
 _PROGRAM: dict = {}
 
 
@@ -70,9 +91,10 @@ _PROGRAM: dict = {}
 class Job:
     """Every mission of the table as lanes of ONE compiled program.
 
-    A lane is (scenario, controller, β): the three baselines once per scenario, the proposed
-    controller once per β of the grid (on S1 and S2 for the choice of β, and on every
-    scenario shown). The controllers are members of one `controllers.switch` (the lane's
+    A lane is (scenario, controller, β) for a reported (deterministic) mission: the three
+    baselines once per scenario, the proposed controller once per β of the grid on every
+    scenario shown; and (scenario, "proposed", β, seed) for the choice of β: S1 and S2 on
+    `BETA_SEEDS` disturbance draws. The controllers are members of one `controllers.switch` (the lane's
     index picks one), the scenarios one `scenarios.stack` (kind "mixed": S3's lanes run
     the IK planner and score the tip), and the lanes are vmapped and sharded over the
     devices. The program depends on the model's structure, dtype, dt, duration and the
@@ -84,33 +106,32 @@ class Job:
     @staticmethod
     def make(model, scen, ctrls, betas, gains_file, duration, dtype, current_model=None) -> "Job":
         lanes = []
+        for s in scen:
+            for c in ctrls:
+                lanes += [(s, c, b) for b in betas] if c == "proposed" else [(s, c, None)]
         shown = list(scen)
         if "proposed" in ctrls and len(betas) > 1:
+            lanes += [(s, "proposed", b, k) for s in BETA_SCENARIOS for b in betas for k in BETA_SEEDS]
             shown += [s for s in BETA_SCENARIOS if s not in shown]
-        for s in shown:
-            for c in ctrls:
-                if c != "proposed":
-                    if s in scen:
-                        lanes.append((s, c, None))
-                else:
-                    lanes += [(s, c, b) for b in betas]
         missions = {(s, c): build(model, s, c, gains_file, duration, dtype, current_model)
                     for s in shown for c in CONTROLLERS}
         return Job(lanes=lanes, missions=missions, steps=next(iter(missions.values())).scenario.steps)
 
     def _lane_data(self):
-        """Per lane: the switch controller's gains (Combined) and the scenario, stacked."""
+        """Per lane: the switch controller's gains (Combined) and the scenario (perturbed on
+        the β-choice lanes), stacked."""
         import jax
         import jax.numpy as jnp
         from uvms_jax import scenarios
         from .mission import switch_gains
         rows = []
-        for s, c, beta in self.lanes:
+        for s, c, beta, *seed in self.lanes:
             by_ctrl = {name: self.missions[(s, name)] for name in CONTROLLERS}
             g = by_ctrl[c].gains.vehicle
             if c == "proposed" and beta is not None:
                 g = dataclasses.replace(g, beta=jnp.asarray(beta, g.beta.dtype))
-            rows.append((switch_gains(by_ctrl, c, g), by_ctrl[c].scenario))
+            scn = by_ctrl[c].scenario
+            rows.append((switch_gains(by_ctrl, c, g), perturbed(scn, seed[0]) if seed else scn))
         rows += [rows[-1]] * (-len(rows) % jax.device_count())   # pad to a multiple of the devices
         gains = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[r[0] for r in rows])
         return gains, scenarios.stack([r[1] for r in rows])
@@ -160,23 +181,79 @@ class Job:
 
 
 def choose_beta(results, betas, say):
-    """β minimising Σ_S Σ_i J_i(β)/J_i(β_0) over S1, S2 (i = 1..6), from the job's lanes."""
+    """β minimising Σ_S,seed Σ_i J_i(β)/J_i(β_0) over S1, S2 × BETA_SEEDS (i = 1..6), from the
+    job's β-choice lanes (perturbed missions); a β that diverges on any of them is never chosen."""
     if len(betas) == 1:
         return betas[0], {}
     scores = np.zeros(len(betas))
     table = {}
     for scn_name in BETA_SCENARIOS:
-        J = np.stack([results[(scn_name, "proposed", b)][0] for b in betas])   # (len(betas), 8)
-        base = np.maximum(J[0, :6], 1e-12)
-        scores += np.sum(J[:, :6] / base, axis=1)
-        table[scn_name] = J[:, :6].sum(axis=1).tolist()
+        for seed in BETA_SEEDS:
+            runs = [results[(scn_name, "proposed", b, seed)] for b in betas]
+            J = np.stack([r[0] for r in runs])                           # (len(betas), 8)
+            base = np.maximum(J[0, :6], 1e-12)
+            scores += np.sum(J[:, :6] / base, axis=1)
+            scores[[r[1] for r in runs]] = np.inf                        # diverged: never chosen
+            table[f"{scn_name} seed {seed}"] = J[:, :6].sum(axis=1).tolist()
+    if not np.isfinite(scores).any():
+        raise UsageError(f"every β of {betas} diverges on the β-choice draws; give --beta")
     best = betas[int(np.argmin(scores))]
-    say(f"  beta sweep {betas}: normalised score {np.round(scores, 3).tolist()} -> beta = {best}")
-    return best, {"betas": betas, "score": scores.tolist(), "sum_J1_J6": table}
+    say(f"  beta sweep {betas} on S1, S2 x seeds {list(BETA_SEEDS)}: normalised score "
+        f"{np.round(scores, 3).tolist()} -> beta = {best}")
+    return best, {"betas": betas, "seeds": list(BETA_SEEDS), "spread": BETA_SPREAD,
+                  "score": [float(x) if np.isfinite(x) else None for x in scores], "sum_J1_J6": table}
 
 
-def _best(rows, j):
-    vals = {c: v[j] for c, v in rows.items() if v is not None and v[j] is not None and np.isfinite(v[j])}
+AXES = ("x", "y", "z", "φ", "θ", "ψ")
+
+
+def loop_gains(mission):
+    """Linearised per-axis loop of a vehicle controller about its reference: stiffness k
+    (6,) [N/m, N m per unit of the attitude error ε̃ ≈ half the angle] and damping c (6,)
+    [N s/m, N m s/rad], from the mission's gains and nominal M̂ (integral and switching
+    terms left out):  pid k = K_1, c = K_3;  smc k = M̂_ii K_6 λ_s, c = M̂_ii K_6;
+    robust k = K_5 K_4, c = K_5;  proposed k = K_s K_Λ, c = K_s."""
+    g = mission.gains.vehicle
+    a = lambda x: np.asarray(x, float) * np.ones(6)
+    M = np.diag(np.asarray(mission.nominal.M_hat, float))
+    name = mission.controller_name
+    if name == "pid":
+        return a(g.K1), a(g.K3)
+    if name == "smc":
+        return M * a(g.K6) * a(g.lambda_s), M * a(g.K6)
+    if name == "robust":
+        return a(g.K5) * a(g.K4), a(g.K5)
+    return a(g.K_s) * a(g.K_lambda), a(g.K_s)
+
+
+def _cause(job, s, j, ours_best, paper_best, ours):
+    """One measured line on why our best controller of column J_{j+1} of scenario s is not the paper's."""
+    o, p = ours_best[0], paper_best[0]
+    vo, vp = ours[o][j], ours[p][j]
+    gap = f"here {o} {_fmt(vo)} vs {p} {_fmt(vp)} ({(vp / vo - 1) * 100:+.0f} %)" if vo > 0 else ""
+    if j >= 6:
+        return f"J{j + 1}: {gap}; a whole-run index, not one axis's loop."
+    M = np.diag(np.asarray(ik_free_mass(job, s), float))
+    parts = []
+    for c in (o, p):
+        k, d = loop_gains(job.missions[(s, c)])
+        wn = np.sqrt(k[j] / M[j])
+        parts.append(f"{c} k = {k[j]:.3g}, c = {d[j]:.3g} (ω_n = {wn:.2g} rad/s, ζ = {d[j] / (2 * np.sqrt(k[j] * M[j])):.2g})")
+    task = "tip; the vehicle's " if job.missions[(s, o)].scenario.kind == "tip" and j < 3 else ""
+    return f"J{j + 1}: {gap}; {task}{AXES[j]} loop on this model (M_ii = {M[j]:.3g}): " + "; ".join(parts) + "."
+
+
+def ik_free_mass(job, s):
+    """The vehicle's true mass matrix M_RB + M_A (6, 6), the plant the loops act on."""
+    from uvms_jax.types import vehicle_mass_matrix
+    return vehicle_mass_matrix(job.missions[(s, CONTROLLERS[0])].model)
+
+
+def _best(rows, j, diverged=None):
+    """The controllers with the smallest finite value of column j; diverged runs never count."""
+    diverged = diverged or {}
+    vals = {c: v[j] for c, v in rows.items() if v is not None and v[j] is not None and np.isfinite(v[j])
+            and not diverged.get(c, False)}
     if not vals:
         return None
     lo = min(vals.values())
@@ -191,13 +268,19 @@ def run(args) -> int:
     scen = _names(args.scenarios, SCENARIOS, "--scenarios")
     ctrls = _names(args.controllers, CONTROLLERS, "--controllers")
     betas = _floats(args.beta_grid, "--beta-grid")
+    if args.beta is not None:
+        if not (math.isfinite(args.beta) and args.beta >= 0):
+            raise UsageError(f"--beta must be a finite number >= 0, got {args.beta}")
+        betas = [float(args.beta)]
+    current_model = args.current_model or "fossen"
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise UsageError(f"--duration must be a positive number, got {args.duration}")
     dtype = jnp.float64 if args.x64 else jnp.float32
     model = resolve_model(args)
     out = out_dir(args, "runs/table")
     t_start = time.perf_counter()
-    say(f"uvms table: {model.name}, scenarios {','.join(scen)}, controllers {','.join(ctrls)}")
+    say(f"uvms table: {model.name}, scenarios {','.join(scen)}, controllers {','.join(ctrls)}, "
+        f"current model {current_model}")
     job = Job.make(model, scen, ctrls, betas, args.gains, args.duration, dtype, args.current_model)
     say(f"  {job.n_lanes} missions as one program (compiled once, or loaded from the cache)")
     t0 = time.perf_counter()
@@ -218,9 +301,10 @@ def run(args) -> int:
         lines.append(f"{s},{c}," + ",".join(f"{v:.6g}" for v in J) + f",{str(div).lower()}")
     (out / "table1.csv").write_text("\n".join(lines) + "\n")
 
-    md, agree, compared = _markdown(model.name, scen, ctrls, results, beta, beta_sweep)
+    md, agree, compared = _markdown(model.name, scen, ctrls, results, beta, beta_sweep, current_model, job)
     (out / "table1.md").write_text(md)
-    write_manifest(out, args, {"beta": beta, "beta_sweep": beta_sweep, "compile_s": compile_s, "wall_s": total,
+    write_manifest(out, args, {"beta": beta, "beta_sweep": beta_sweep, "current_model": current_model,
+                               "compile_s": compile_s, "wall_s": total,
                                "best_agreement": {"agree": agree, "compared": compared}})
     if not args.quiet:
         print(md)
@@ -235,29 +319,31 @@ def _fmt(v):
     return f"{v:.3g}" if abs(v) < 1e4 else f"{v:.3e}"
 
 
-def _markdown(model_name, scen, ctrls, results, beta, beta_sweep):
-    lines = [f"# Table 1: {model_name}", "",
+def _markdown(model_name, scen, ctrls, results, beta, beta_sweep, current_model="fossen", job=None):
+    lines = [f"# Table 1: {model_name}, current model {current_model}", "",
              "Ours / paper (Zheng et al. 2024, Simurv). J1–J6: ∫|e| dt per axis [m s, rad s] (S3: J1–J3 on "
              "the tip), J7: max ‖η̃₁‖ [m], J8: ∫‖τ_v‖ dt [N s] (the paper's J8 units are not stated). "
              "Absolute values differ (different model); compare rankings. ✔ = our best controller in the "
-             "column is the paper's best.", ""]
+             "column is the paper's best; † = the run diverged (never counted as best).", ""]
     if beta is not None:
-        lines.append(f"β (not given in the paper) = {beta}, chosen by the sweep {beta_sweep.get('betas', [beta])}.")
-        lines.append("")
+        how = (f"chosen by the sweep {beta_sweep['betas']} on perturbed draws of S1 and S2 (seeds "
+               f"{beta_sweep['seeds']}), not on the missions below" if beta_sweep else "fixed")
+        lines += [f"β (not given in the paper) = {beta}, {how}.", ""]
     agree = compared = 0
+    causes = []
     for s in scen:
-        lines.append(f"## {s}")
-        lines.append("")
-        lines.append("| controller | " + " | ".join(J_NAMES) + " | diverged |")
-        lines.append("|---" * (len(J_NAMES) + 2) + "|")
+        lines += [f"## {s}", "", "| controller | " + " | ".join(J_NAMES) + " | diverged |",
+                  "|---" * (len(J_NAMES) + 2) + "|"]
         ours = {c: results[(s, c)][0].tolist() for c in ctrls}
+        diverged = {c: results[(s, c)][1] for c in ctrls}
         paper = {c: PAPER.get((s, c)) for c in ctrls}
         for c in ctrls:
-            cells = [f"{_fmt(ours[c][j])} / {_fmt(paper[c][j] if paper[c] else None)}" for j in range(8)]
-            lines.append(f"| {c} | " + " | ".join(cells) + f" | {results[(s, c)][1]} |")
+            dag = "†" if diverged[c] else ""
+            cells = [f"{_fmt(ours[c][j])}{dag} / {_fmt(paper[c][j] if paper[c] else None)}" for j in range(8)]
+            lines.append(f"| {c} | " + " | ".join(cells) + f" | {str(diverged[c]).lower()} |")
         marks = []
         for j in range(8):
-            bo, bp = _best(ours, j), _best(paper, j)
+            bo, bp = _best(ours, j, diverged), _best(paper, j)
             if bo is None or bp is None:
                 marks.append("–")
                 continue
@@ -265,8 +351,15 @@ def _markdown(model_name, scen, ctrls, results, beta, beta_sweep):
             ok = bool(set(bo) & set(bp))
             agree += ok
             marks.append(f"{'✔' if ok else '✘'} {','.join(bo)} / {','.join(bp)}")
+            if not ok and job is not None and not diverged[bp[0]]:
+                causes.append(f"- {s} " + _cause(job, s, j, bo, bp, ours))
         lines.append("| best (ours / paper) | " + " | ".join(marks) + " | |")
         lines.append("")
     lines.append(f"Best controller per column agrees with the paper in **{agree} of {compared}** columns.")
     lines.append("")
+    if causes:
+        lines += ["## Where our best differs from the paper's", "",
+                  "Measured on this model and these gains: each axis's linearised loop about the reference "
+                  "(stiffness k per unit error and damping c; `sweeps.table.loop_gains`), and the two "
+                  "controllers' values of the column.", ""] + causes + [""]
     return "\n".join(lines), agree, compared

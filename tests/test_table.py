@@ -26,9 +26,12 @@ def job_results():
 
 def test_lanes_are_the_table(job_results):
     _, job, lanes = job_results
-    # 3 baselines x 3 scenarios, the proposed controller once per β on each scenario
-    assert len(lanes) == 3 * 3 + 3 * len(BETAS)
-    assert {(s, c) for s, c, _ in lanes} == {(s, c) for s in ("S1", "S2", "S3") for c in mission.CONTROLLERS}
+    # reported: 3 baselines x 3 scenarios, the proposed controller once per β on each scenario;
+    # the β choice: S1 and S2 x β x the perturbed draws
+    choice = len(table.BETA_SCENARIOS) * len(BETAS) * len(table.BETA_SEEDS)
+    assert len(lanes) == 3 * 3 + 3 * len(BETAS) + choice
+    assert {(s, c) for s, c, *_ in lanes} == {(s, c) for s in ("S1", "S2", "S3") for c in mission.CONTROLLERS}
+    assert sum(len(k) == 4 for k in lanes) == choice
 
 
 @pytest.mark.parametrize("scn, ctrl", [("S1", "smc"), ("S2", "pid"), ("S3", "robust"), ("S3", "proposed")])
@@ -46,9 +49,24 @@ def test_a_lane_equals_the_mission_run_alone(job_results, scn, ctrl):
 def test_beta_lanes_differ_and_the_choice_minimises_the_score(job_results):
     _, _, lanes = job_results
     assert not np.allclose(lanes[("S1", "proposed", 0.0)][0], lanes[("S1", "proposed", 0.1)][0])
+    # β is chosen on perturbed missions, not on the reported ones
+    seed = table.BETA_SEEDS[0]
+    assert not np.allclose(lanes[("S1", "proposed", 0.0, seed)][0], lanes[("S1", "proposed", 0.0)][0])
     beta, info = table.choose_beta(lanes, BETAS, lambda *a: None)
     assert beta == BETAS[int(np.argmin(info["score"]))]
-    assert info["score"][0] == pytest.approx(12.0)        # β0 normalised by itself: 6 J's x 2 scenarios
+    # β0 normalised by itself: 6 J's x 2 scenarios x the draws
+    assert info["score"][0] == pytest.approx(12.0 * len(table.BETA_SEEDS))
+
+
+def test_a_diverged_run_is_never_the_best_and_never_the_chosen_beta(job_results):
+    rows = {"pid": [1.0] * 8, "smc": [2.0] * 8}
+    assert table._best(rows, 0) == ["pid"]
+    assert table._best(rows, 0, {"pid": True}) == ["smc"]
+    _, _, lanes = job_results
+    lanes = dict(lanes)
+    key = ("S2", "proposed", BETAS[0], table.BETA_SEEDS[0])
+    lanes[key] = (lanes[key][0] * 0.0, True)         # β0 "best" on one draw, but diverged there
+    assert table.choose_beta(lanes, BETAS, lambda *a: None)[0] == BETAS[1]
 
 
 def test_table_command_writes_csv_and_markdown(capsys, tmp_path, job_results):
@@ -66,4 +84,18 @@ def test_table_command_writes_csv_and_markdown(capsys, tmp_path, job_results):
         key = (r["scenario"], r["controller"], beta if r["controller"] == "proposed" else None)
         np.testing.assert_allclose([float(r[f"J{i}"]) for i in range(1, 9)], lanes[key][0], rtol=1e-5)
         assert r["diverged"] == "false"
-    assert "## S3" in (tmp_path / "table1.md").read_text()
+    md = (tmp_path / "table1.md").read_text()
+    assert "## S3" in md and "current model fossen" in md
+    # every column where our best is not the paper's names its measured loops
+    n_wrong = md.count("✘")
+    assert md.count("\n- S") == n_wrong
+    if n_wrong:
+        assert "Where our best differs" in md
+
+
+def test_table_fixed_beta_and_current_model(capsys, tmp_path):
+    rc = main(["table", "--model", MODEL, "--duration", str(DURATION), "--beta", "0.1", "--scenarios", "S1",
+               "--current-model", "relative", "--out", str(tmp_path), "--quiet"])
+    assert rc == 0, capsys.readouterr().err
+    md = (tmp_path / "table1.md").read_text()
+    assert "β (not given in the paper) = 0.1, fixed" in md and "current model relative" in md

@@ -1,5 +1,6 @@
-"""URDF export/import: exact round trip, Pinocchio loads our files, hand-written URDFs with
-fixed joints agree with Pinocchio, hydrodynamics side files, one-line errors on bad input."""
+"""URDF export/import: bit-for-bit round trip (library and `uvms export-urdf`), Pinocchio
+loads our files and matches the dry dynamics, hand-written URDFs with fixed joints agree
+with Pinocchio, hydrodynamics side files, --out rules, one-line errors on bad input."""
 import xml.etree.ElementTree as ET
 from importlib import resources
 
@@ -8,7 +9,8 @@ import numpy as np
 import pytest
 
 import uvms_jax as u
-from uvms_jax.io import PRESETS, ModelError
+from sweeps.cli import main
+from uvms_jax.io import DEFAULT_PRESET, PRESETS, ModelError
 from uvms_jax.urdf import export_urdf, load_urdf, rot_to_rpy
 
 AVAILABLE = [p for p in PRESETS if resources.files("uvms_jax.presets").joinpath(f"{p}.toml").is_file()]
@@ -35,6 +37,51 @@ def _assert_same_model(a, b, tol=ROUND_TRIP_TOL):
             assert err <= tol * scale, f"{jax.tree_util.keystr(k)}: {err:.3g}"
 
 
+def _assert_bitwise(a, b):
+    """Every leaf float64 and equal bit for bit (bytes, so -0.0 != 0.0); static fields equal."""
+    la, ta = _leaves(a)
+    lb, tb = _leaves(b)
+    assert ta == tb, "tree structure / static fields differ"
+    for (k, x), (_, y) in zip(la, lb):
+        x, y = np.asarray(x), np.asarray(y)
+        assert x.dtype == y.dtype == np.float64 and x.shape == y.shape, jax.tree_util.keystr(k)
+        fin = np.isfinite(x) & np.isfinite(y)
+        err = float(np.max(np.abs(x[fin] - y[fin]), initial=0.0))
+        assert x.tobytes() == y.tobytes(), f"{jax.tree_util.keystr(k)}: max difference {err:.3g}"
+
+
+def _pinocchio_worst(model, path, n_states=20, seed=1234):
+    """Worst relative difference of our CRBA M, RNEA bias h and ABA on `u.dry(model)` against
+    Pinocchio on the URDF at `path` (free-flyer root, gravity [0, 0, +g] in NED), over random
+    states; conventions as in tests/test_pinocchio.py."""
+    pin = pytest.importorskip("pinocchio")
+    pm = pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
+    pm.gravity.linear = np.array([0.0, 0.0, float(model.gravity)])
+    pd = pm.createData()
+    n, rng = model.n_joints, np.random.default_rng(seed)
+    quat = rng.normal(size=(n_states, 4))
+    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+    p, nu = rng.normal(scale=5.0, size=(n_states, 3)), rng.normal(size=(n_states, 6))
+    q, qd = rng.uniform(-np.pi, np.pi, size=(n_states, n)), rng.normal(size=(n_states, n))
+    tau_max = np.asarray(model.actuators.tau_max)
+    tau = rng.uniform(-1, 1, size=(n_states, 6 + n)) * np.where(np.isfinite(tau_max), tau_max, 1e3)
+    states = u.State(p=p.T, quat=quat.T, nu=nu.T, q=q.T, qd=qd.T)     # batch on trailing axes
+    dry = u.broadcast_model(u.dry(model), 1)
+    ours = {"M": np.moveaxis(np.asarray(u.mass_matrix(dry, states)), -1, 0),
+            "h": np.asarray(u.bias_forces(dry, states)).T,
+            "aba": np.asarray(u.forward_dynamics(dry, states, tau.T)).T}
+    worst = dict.fromkeys(ours, 0.0)
+    for k in range(n_states):
+        w, x, y, z = quat[k]
+        qp, vp = np.concatenate([p[k], [x, y, z, w], q[k]]), np.concatenate([nu[k], qd[k]])
+        Mu = pin.crba(pm, pd, qp).copy()
+        ref = {"M": np.triu(Mu) + np.triu(Mu, 1).T, "h": pin.rnea(pm, pd, qp, vp, np.zeros(pm.nv)).copy(),
+               "aba": pin.aba(pm, pd, qp, vp, tau[k]).copy()}
+        for key, r in ref.items():
+            worst[key] = max(worst[key], float(np.linalg.norm(ours[key][k] - r) / np.linalg.norm(r)))
+    return worst
+
+
 @pytest.mark.parametrize("preset", AVAILABLE)
 def test_round_trip(preset, tmp_path):
     model = u.load_preset(preset)
@@ -42,11 +89,67 @@ def test_round_trip(preset, tmp_path):
     text = export_urdf(model, path)
     assert path.read_text() == text
     ET.fromstring(text)                                 # plain XML, namespace declared
-    _assert_same_model(model, load_urdf(path))
-    _assert_same_model(model, load_urdf(text))          # URDF text works too
+    _assert_bitwise(model, load_urdf(path))             # every leaf, bit for bit at float64
+    _assert_bitwise(model, load_urdf(text))             # URDF text works too
     dry_only = load_urdf(export_urdf(model, None, hydro=False))
     np.testing.assert_array_equal(np.asarray(dry_only.arm.added_mass), 0.0)
     np.testing.assert_allclose(np.asarray(dry_only.arm.mass), np.asarray(model.arm.mass))
+
+
+def test_float32_model_writes_its_own_decimals():
+    with jax.enable_x64(False):                         # the library's default dtype
+        m32 = u.load_preset(DEFAULT_PRESET)
+        text = export_urdf(m32)
+        back = load_urdf(text)
+    assert np.asarray(m32.vehicle.mass).dtype == np.float32
+    assert '<mass value="5454.54"/>' in text and "5454.5400390625" not in text
+    for (k, x), (_, y) in zip(_leaves(m32)[0], _leaves(back)[0]):   # float32 leaves read back as themselves
+        assert np.asarray(x).tobytes() == np.asarray(y).tobytes(), jax.tree_util.keystr(k)
+
+
+def _cli(capsys, *argv):
+    """`uvms ARGV` in process at JAX's default dtype (float32, as a user runs it): (rc, stderr)."""
+    with jax.enable_x64(False):
+        rc = main(list(argv))
+    return rc, capsys.readouterr().err
+
+
+@pytest.mark.parametrize("preset", [p for p in (DEFAULT_PRESET, "bluerov2_heavy_alpha5") if p in AVAILABLE])
+def test_cli_export_exact_and_matches_pinocchio(preset, capsys, tmp_path):
+    rc, err = _cli(capsys, "export-urdf", "--preset", preset, "--out", f"{tmp_path / 'new'}/", "--quiet")
+    assert rc == 0, err
+    path = tmp_path / "new" / f"{preset}.urdf"          # --out DIR/ -> DIR/<model>.urdf
+    ref = u.load_preset(preset)                         # float64 (conftest)
+    _assert_bitwise(ref, load_urdf(path))
+    worst = _pinocchio_worst(ref, path)
+    msg = f"{preset}: worst relative errors vs Pinocchio: " + ", ".join(f"{k} {v:.2e}" for k, v in worst.items())
+    print("\n" + msg)
+    assert max(worst.values()) <= PIN_TOL, msg
+
+
+def test_cli_out_rules(capsys, tmp_path):
+    name = f"{DEFAULT_PRESET}.urdf"
+    (tmp_path / "existing").mkdir()
+    for out, want in ((tmp_path / "existing", tmp_path / "existing" / name),      # a directory
+                      (f"{tmp_path / 'a' / 'b'}/", tmp_path / "a" / "b" / name),  # trailing slash, created
+                      (tmp_path / "c", tmp_path / "c" / name),                   # no slash: a directory too
+                      (tmp_path / "d" / "robot.urdf", tmp_path / "d" / "robot.urdf")):   # .urdf: the file
+        rc, err = _cli(capsys, "export-urdf", "--out", str(out), "--quiet")
+        assert rc == 0 and want.is_file(), (out, err)
+    (tmp_path / "plain").write_text("x")
+    (tmp_path / "dir.urdf").mkdir()
+    (tmp_path / "taken" / name).mkdir(parents=True)
+    before = sorted(tmp_path.rglob("*"))
+    for out, needle in ((tmp_path / "plain", "plain exists and is not a directory"),
+                        (f"{tmp_path / 'plain'}/", "plain exists and is not a directory"),
+                        (tmp_path / "plain" / "sub", "plain exists and is not a directory"),
+                        (tmp_path / "plain" / "m.urdf", "plain exists and is not a directory"),
+                        (tmp_path / "dir.urdf", "is a directory"),
+                        (tmp_path / "taken", f"{name} is a directory")):
+        rc, err = _cli(capsys, "export-urdf", "--out", str(out), "--quiet")
+        lines = [l for l in err.splitlines() if l.strip()]
+        assert rc == 2 and len(lines) == 1 and needle in lines[0] and "Traceback" not in err, (out, err)
+    assert sorted(tmp_path.rglob("*")) == before and (tmp_path / "plain").read_text() == "x"
 
 
 def test_rpy_robust():
@@ -141,30 +244,14 @@ def test_fixed_joints_merged_match_pinocchio(tmp_path):
     assert model.n_joints == 2 and model.name == "toy"
     np.testing.assert_allclose(float(model.vehicle.mass), 32.0)
     np.testing.assert_allclose(np.asarray(model.arm.mass), [4.0, 2.5])
+    worst = _pinocchio_worst(model, path, n_states=5, seed=3)
+    assert max(worst.values()) < PIN_TOL, worst
     pm = pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
-    pm.gravity.linear = np.array([0.0, 0.0, 9.81])
     pd = pm.createData()
-    dry = u.dry(model)
-    rng = np.random.default_rng(3)
-    for _ in range(3):
-        quat = rng.normal(size=4)
-        quat /= np.linalg.norm(quat)
-        s = u.State.make(p=rng.normal(size=3), quat=quat, nu=rng.normal(size=6), q=rng.normal(size=2),
-                         qd=rng.normal(size=2))
-        qp = np.concatenate([np.asarray(s.p), np.roll(np.asarray(s.quat), -1), np.asarray(s.q)])
-        vp = np.asarray(s.zeta)
-        tau = rng.normal(size=8)
-        Mu = pin.crba(pm, pd, qp).copy()
-        Mp = np.triu(Mu) + np.triu(Mu, 1).T
-        hp = pin.rnea(pm, pd, qp, vp, np.zeros(8)).copy()
-        ap = pin.aba(pm, pd, qp, vp, tau).copy()
-        for ours, ref in ((u.mass_matrix(dry, s), Mp), (u.bias_forces(dry, s), hp),
-                          (u.forward_dynamics(dry, s, tau), ap)):
-            ours = np.asarray(ours)
-            assert np.linalg.norm(ours - ref) / np.linalg.norm(ref) < PIN_TOL
-        pin.framesForwardKinematics(pm, pd, np.concatenate([np.zeros(3), [0, 0, 0, 1.0], np.asarray(s.q)]))
+    for q in np.random.default_rng(3).normal(size=(3, 2)):
+        pin.framesForwardKinematics(pm, pd, np.concatenate([np.zeros(3), [0, 0, 0, 1.0], q]))
         T = pd.oMf[pm.getFrameId("tcp")]
-        R, p = _fk_ours(model, np.asarray(s.q))
+        R, p = _fk_ours(model, q)
         np.testing.assert_allclose(T.rotation, R, atol=1e-12)
         np.testing.assert_allclose(T.translation, p, atol=1e-12)
 
@@ -248,6 +335,11 @@ BAD = {
                        + _joint("b", "hull", "f2", "fixed"), r"ambiguous tool frame"),
     "bad_extension": (_GOOD_HULL + '<uvms:hydrodynamics link="hull" volum="1"/>', r"unknown attribute 'volum'"),
     "malformed": (_GOOD_HULL + "<link name='x'", r"malformed XML"),
+    "origin_disagrees": (_GOOD_HULL + f'<link name="l1">{_inertial(1.0)}</link>' + _joint("j1", "hull", "l1")
+                         + '<uvms:origin joint="j1" R="0 -1 0 1 0 0 0 0 1"/>',
+                         r"<uvms:origin joint='j1'>: R differs from the rotation of the joint's <origin rpy> by 1"),
+    "origin_unknown_joint": (_GOOD_HULL + '<uvms:origin joint="j9" R="1 0 0 0 1 0 0 0 1"/>',
+                             r"<uvms:origin joint='j9'>: joint 'j9' is not defined"),
 }
 
 

@@ -170,7 +170,7 @@ class _Table:
         a = self.array(key, [(3,), (3, 3)])
         I = np.diag(a) if a.ndim == 1 else a
         _check_inertia(I, f"{self.where}.{key}")
-        return I
+        return 0.5 * (I + I.T)            # symmetric to the last bit (a URDF stores 6 entries)
 
 
 def _check_inertia(I, where):
@@ -326,6 +326,7 @@ def _build_arm(arm_spec, source):
         mass = L.number("mass", positive=True)
         com = R_li @ L.array("com", [(3,)])
         I = R_li @ L.inertia("inertia") @ R_li.T
+        I = 0.5 * (I + I.T)                        # R I R^T, symmetric to the last bit
         vol = L.number("volume", 0.0, nonneg=True)
         cob = R_li @ L.array("cob", [(3,)], default=L.data.get("com", np.zeros(3)))
         if L.has("added_mass"):   # 6x6 about the link origin (dh: in DH frame i axes)

@@ -16,6 +16,7 @@ child-element names are the TOML keys of `io` (values are whitespace-separated n
 
     <robot name="..." xmlns:uvms="https://github.com/uvms-jax/urdf-hydrodynamics">
       <uvms:model rho="1000.0" gravity="9.81" coulomb_width="0.01"/>
+      <uvms:origin joint="joint_i" R="9 values (row-major)"/>   (one per exported joint)
       <uvms:hydrodynamics link="base_link" weight="W" volume="V" cob="x y z" tau_max="6 values">
         <uvms:added_mass>36 values (about the origin of B)</uvms:added_mass>
         <uvms:damping_linear>36</uvms:damping_linear> <uvms:damping_quadratic>36</uvms:damping_quadratic>
@@ -26,6 +27,12 @@ child-element names are the TOML keys of `io` (values are whitespace-separated n
         <uvms:added_mass>36 values (about the link origin)</uvms:added_mass>
       </uvms:hydrodynamics>
     </robot>
+
+Numbers are written as the shortest decimal that reads back as the model's own value
+(`repr(float(x))`; float32 data as the float32's shortest decimal), so a float64 model
+round-trips bit for bit. An rpy cannot carry a rotation matrix exactly (~1e-16), so
+``uvms:origin`` repeats each joint origin's rotation; the loader takes it in place of the
+rpy after checking that the two agree (`EXACT_ORIGIN_TOL`).
 
 `load_urdf(path, hydro=...)` also takes the hydrodynamics as a dict or TOML side file
 in the layout of the preset files ([model], [vehicle], [[arm.link]] one per moving
@@ -49,6 +56,7 @@ from .types import Model
 
 NS = "https://github.com/uvms-jax/urdf-hydrodynamics"
 EFFORT_UNLIMITED = 1e9        # <limit effort> written for an infinite tau_max
+EXACT_ORIGIN_TOL = 1e-12      # uvms:origin R vs the rotation of the joint's rpy (max entry)
 _VELOCITY_PLACEHOLDER = 1e6   # the model has no joint velocity limit
 _POSITION_PLACEHOLDER = 1e3   # ... nor position limits
 TOOL_NAMES = ("end_effector", "tool", "tool0", "ee", "ee_link", "tcp")
@@ -74,37 +82,76 @@ def rot_to_rpy(R):
     return np.array([roll, pitch, yaw])
 
 
-def _r(x):
-    """repr of a float (round-trip exact), with -0.0 written as 0.0."""
-    return repr(float(x) + 0.0)
+def _nums(a):
+    """The values of `a` as Python floats, each the number its dtype carries: float64 as is;
+    float32 as its own shortest decimal (5454.54, not its binary expansion 5454.5400390625)."""
+    a = np.asarray(a)
+    if a.dtype == np.float32:
+        return [float(str(x)) for x in a.ravel()]
+    return [float(x) for x in np.ravel(np.asarray(a, dtype=float))]
 
 
 def _fmt(a):
-    return " ".join(_r(x) for x in np.ravel(np.asarray(a, dtype=float)))
+    """Shortest round-trip repr of every value (repr(float(x))), -0.0 written as 0.0."""
+    return " ".join(repr(x + 0.0) for x in _nums(a))
+
+
+_r = _fmt    # one number
 
 
 def _mat_text(M, indent):
-    M = np.asarray(M, dtype=float)
-    return "\n" + "".join(f"{indent}  {_fmt(row)}\n" for row in M) + indent
+    return "\n" + "".join(f"{indent}  {_fmt(row)}\n" for row in np.asarray(M)) + indent
 
 
 # --- export -------------------------------------------------------------------
 
 def _inertial(mass, com, inertia, ind):
-    I = np.asarray(inertia, dtype=float)
+    I = np.asarray(inertia)
     return (f'{ind}<inertial>\n{ind}  <origin xyz="{_fmt(com)}" rpy="0.0 0.0 0.0"/>\n'
-            f'{ind}  <mass value="{_fmt([mass])}"/>\n'
+            f'{ind}  <mass value="{_fmt(mass)}"/>\n'
             f'{ind}  <inertia ixx="{_r(I[0, 0])}" ixy="{_r(I[0, 1])}" ixz="{_r(I[0, 2])}" '
             f'iyy="{_r(I[1, 1])}" iyz="{_r(I[1, 2])}" izz="{_r(I[2, 2])}"/>\n{ind}</inertial>\n')
 
 
+def _extension(model: Model, tau) -> list:
+    """The uvms:* elements: model constants, exact joint-origin rotations, hydrodynamics."""
+    v, a, act, n, ind = model.vehicle, model.arm, model.actuators, model.n_joints, "    "
+    out = [f'  <uvms:model rho="{_fmt(model.rho)}" gravity="{_fmt(model.gravity)}" '
+           f'coulomb_width="{_fmt(model.coulomb_width)}"/>\n']
+    frames = [(f"joint_{i + 1}", a.joint_R[i]) for i in range(n)] + [("end_effector_joint", a.tool_R)]
+    out += [f'  <uvms:origin joint="{j}" R="{_fmt(R)}"/>\n' for j, R in frames]   # rpy rounds R
+    out.append(f'  <uvms:hydrodynamics link="base_link" weight="{_fmt(v.weight)}" '
+               f'volume="{_fmt(v.volume)}" cob="{_fmt(v.cob)}" tau_max="{_fmt(tau[:6])}">\n')
+    for key in ("added_mass", "damping_linear", "damping_quadratic"):
+        out.append(f'{ind}<uvms:{key}>{_mat_text(getattr(v, key), ind)}</uvms:{key}>\n')
+    T = np.asarray(act.allocation)
+    if T.shape[1]:
+        d, mom = T[:3].T, T[3:].T
+        pos = np.cross(d, mom) / np.sum(d * d, axis=1)[:, None]   # r⊥ = d × (r × d) / |d|²
+        out.append(f'{ind}<uvms:thrusters positions="{_fmt(pos)}" directions="{_fmt(d)}" '
+                   f'f_min="{_fmt(act.f_min)}" f_max="{_fmt(act.f_max)}"/>\n')
+    out.append('  </uvms:hydrodynamics>\n')
+    for i in range(n):
+        # <limit effort> >= EFFORT_UNLIMITED reads as "no limit": such a tau_max goes here
+        t = f' tau_max="{_r(tau[6 + i])}"' if not tau[6 + i] < EFFORT_UNLIMITED else ""
+        out.append(f'  <uvms:hydrodynamics link="link_{i + 1}" volume="{_fmt(a.volume[i])}" '
+                   f'cob="{_fmt(a.cob[i])}" drag_linear="{_fmt(a.drag_linear[i])}" '
+                   f'drag_quadratic="{_fmt(a.drag_quadratic[i])}" '
+                   f'drag_quadratic_norm="{_fmt(a.drag_quadratic_norm[i])}" '
+                   f'drag_point="{_fmt(a.drag_point[i])}"{t}>\n'
+                   f'{ind}<uvms:added_mass>{_mat_text(a.added_mass[i], ind)}</uvms:added_mass>\n'
+                   '  </uvms:hydrodynamics>\n')
+    return out
+
+
 def export_urdf(model: Model, path=None, hydro: bool = True) -> str:
-    """The model as URDF text (written to `path` when given). `hydro=False` leaves out the
-    uvms extension elements (a rigid-body-only URDF)."""
-    g = lambda x: np.asarray(x, dtype=float)   # noqa: E731
-    v, a, act = model.vehicle, model.arm, model.actuators
+    """The model as URDF text (written to `path` when given), every number the shortest
+    decimal that reads back as the model's own (float64 models: bit for bit). `hydro=False`
+    leaves out the uvms extension elements (a rigid-body-only URDF)."""
+    g = np.asarray                  # keeps the dtype: _fmt writes what the dtype carries
+    v, a = model.vehicle, model.arm
     n = model.n_joints
-    tau = g(act.tau_max)
+    tau = g(model.actuators.tau_max)
     out = ['<?xml version="1.0"?>\n',
            f'<robot name={quoteattr(model.name or "uvms")} xmlns:uvms="{NS}">\n',
            '  <!-- written by uvms_jax.urdf.export_urdf; uvms:* elements hold the hydrodynamics\n'
@@ -130,29 +177,7 @@ def export_urdf(model: Model, path=None, hydro: bool = True) -> str:
             f'    <child link="end_effector"/>\n'
             f'    <origin xyz="{_fmt(a.tool_p)}" rpy="{_fmt(rot_to_rpy(g(a.tool_R)))}"/>\n  </joint>\n']
     if hydro:
-        out.append(f'  <uvms:model rho="{_fmt(model.rho)}" gravity="{_fmt(model.gravity)}" '
-                   f'coulomb_width="{_fmt(model.coulomb_width)}"/>\n')
-        ind = "    "
-        out.append(f'  <uvms:hydrodynamics link="base_link" weight="{_fmt(v.weight)}" '
-                   f'volume="{_fmt(v.volume)}" cob="{_fmt(v.cob)}" tau_max="{_fmt(tau[:6])}">\n')
-        for key in ("added_mass", "damping_linear", "damping_quadratic"):
-            out.append(f'{ind}<uvms:{key}>{_mat_text(getattr(v, key), ind)}</uvms:{key}>\n')
-        T = g(act.allocation)
-        if T.shape[1]:
-            d, mom = T[:3].T, T[3:].T
-            pos = np.cross(d, mom) / np.sum(d * d, axis=1)[:, None]   # r⊥ = d × (r × d) / |d|²
-            out.append(f'{ind}<uvms:thrusters positions="{_fmt(pos)}" directions="{_fmt(d)}" '
-                       f'f_min="{_fmt(act.f_min)}" f_max="{_fmt(act.f_max)}"/>\n')
-        out.append('  </uvms:hydrodynamics>\n')
-        for i in range(n):
-            t = f' tau_max="{_r(tau[6 + i])}"' if not math.isfinite(tau[6 + i]) else ""
-            out.append(f'  <uvms:hydrodynamics link="link_{i + 1}" volume="{_fmt(a.volume[i])}" '
-                       f'cob="{_fmt(a.cob[i])}" drag_linear="{_fmt(a.drag_linear[i])}" '
-                       f'drag_quadratic="{_fmt(a.drag_quadratic[i])}" '
-                       f'drag_quadratic_norm="{_fmt(a.drag_quadratic_norm[i])}" '
-                       f'drag_point="{_fmt(a.drag_point[i])}"{t}>\n'
-                       f'{ind}<uvms:added_mass>{_mat_text(a.added_mass[i], ind)}</uvms:added_mass>\n'
-                       '  </uvms:hydrodynamics>\n')
+        out += _extension(model, tau)
     out.append('</robot>\n')
     text = "".join(out)
     if path is not None:
@@ -186,12 +211,40 @@ class _Src:
         return x
 
 
-def _origin(src, el, where):
+def _origin(src, el, where, exact=None):
+    """(R, p) of the <origin> of `el`; R from `exact` (uvms:origin by joint name) when given
+    there, after checking that it is the rotation of the rpy (to EXACT_ORIGIN_TOL)."""
     o = el.find("origin")
-    if o is None:
-        return np.eye(3), np.zeros(3)
-    return (_rpy(src.floats(o, "rpy", f"{where} <origin>", 3, [0, 0, 0])),
-            src.floats(o, "xyz", f"{where} <origin>", 3, [0, 0, 0]))
+    R, p = np.eye(3), np.zeros(3)
+    if o is not None:
+        R = _rpy(src.floats(o, "rpy", f"{where} <origin>", 3, [0, 0, 0]))
+        p = src.floats(o, "xyz", f"{where} <origin>", 3, [0, 0, 0])
+    name = el.get("name")
+    if exact is not None and name in exact:
+        err = float(np.max(np.abs(exact[name] - R)))
+        if not err <= EXACT_ORIGIN_TOL:
+            src.fail(f"<uvms:origin joint={name!r}>", f"R differs from the rotation of the joint's <origin rpy> "
+                     f"by {err:.3g} (edit both, or delete the uvms:origin element)")
+        R = exact[name]
+    return R, p
+
+
+def _exact_origins(src, root):
+    """{joint name: R (3x3)} of the uvms:origin elements: the exact rotation of a joint's
+    <origin>, which its rpy (what other parsers read) gives only to ~1e-16."""
+    joints = {j.get("name") for j in root.findall("joint")}
+    out = {}
+    for el in root.findall(f"{{{NS}}}origin"):
+        name = el.get("joint")
+        where = f"<uvms:origin joint={name!r}>"
+        if name not in joints:
+            src.fail(where, f"joint {name!r} is not defined" if name else "missing attribute 'joint'")
+        if name in out:
+            src.fail(where, "duplicate element")
+        if set(el.attrib) - {"joint", "R"}:
+            src.fail(where, f"unknown attribute {sorted(set(el.attrib) - {'joint', 'R'})[0]!r} (expected joint, R)")
+        out[name] = src.floats(el, "R", where, 9).reshape(3, 3)
+    return out
 
 
 def _link_inertial(src, link):
@@ -311,11 +364,11 @@ def _parse(path):
     return src, root
 
 
-def _tree(src, root):
+def _tree(src, root, exact=None):
     """Links by name, child joints per link, and the serial chain of bodies: each body is a
     moving link (or the root) with its fixed descendants merged in, as a dict with link,
     joint (None for the root), R/p (joint origin in the parent body frame) and members
-    [(link, R, p) in the body frame]."""
+    [(link, R, p) in the body frame]. `exact`: joint-origin rotations by joint name."""
     links = {}
     for el in root.findall("link"):
         name = el.get("name")
@@ -351,7 +404,7 @@ def _tree(src, root):
     def walk(body, link, R, p):
         body["members"].append((link, R, p))
         for j in children[link]:
-            Ro, po = _origin(src, j, f"<joint name={j.get('name')!r}>")
+            Ro, po = _origin(src, j, f"<joint name={j.get('name')!r}>", exact)
             R2, p2 = R @ Ro, p + R @ po
             if j.get("type") == "fixed":
                 walk(body, j.find("child").get("link"), R2, p2)
@@ -385,6 +438,8 @@ def _extensions(src, root, links):
         tag = el.tag.split("}")[1]
         if tag == "model":
             ext["__model__"] = el
+        elif tag == "origin":
+            continue                            # read by _exact_origins
         elif tag == "hydrodynamics":
             ln = el.get("link")
             if ln not in links:
@@ -393,7 +448,7 @@ def _extensions(src, root, links):
                 src.fail(f"<uvms:hydrodynamics link={ln!r}>", "duplicate element")
             ext[ln] = el
         else:
-            src.fail(f"<uvms:{tag}>", "unknown element (expected uvms:model, uvms:hydrodynamics)")
+            src.fail(f"<uvms:{tag}>", "unknown element (expected uvms:model, uvms:origin, uvms:hydrodynamics)")
     return ext
 
 
@@ -487,7 +542,7 @@ def load_urdf(path, hydro=None, tool_link: str | None = None) -> Model:
     `tool_link` names the end-effector link when the fixed links after the last moving
     joint do not make it unambiguous."""
     src, root = _parse(path)
-    links, children, bodies = _tree(src, root)
+    links, children, bodies = _tree(src, root, _exact_origins(src, root))
     ext = _extensions(src, root, links)
     hyd, hsrc = _read_hydro(hydro)
     for k in hyd:

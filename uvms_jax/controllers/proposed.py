@@ -56,8 +56,10 @@ class State:
 
 
 # β: the paper does not give it. Default 0: the plain adaptive law, for which the paper's
-# Lyapunov bound gives V̇ ≤ 0 with any other gains (r* = 0). Set β > 0 to fight
-# overestimation at large initial errors, at the price of a bias in Θ̂ and a larger r*.
+# Lyapunov bound gives V̇ ≤ 0 with any other gains, but nothing makes Θ̃ decay: the ultimate
+# bound is then r* = sqrt(cond(K_Θ) ε_Θ), the β → 0⁺ limit (one definition of r*, in
+# `uvms_jax.stability.margins`, tested at β = 0 and small β). Set β > 0 to fight
+# overestimation at large initial errors, at the price of a bias in Θ̂ (m_3 = 2β λ_min(K_Θ)).
 PAPER_BETA = 0.0
 
 
