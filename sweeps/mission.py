@@ -32,9 +32,8 @@ class Mission:
 
 
 def q0_for(model):
-    import uvms_jax as u
-    from uvms_jax.io import preset_spec, q0_of
-    return q0_of(preset_spec(model.name)) if model.name in u.PRESETS else np.zeros(model.n_joints)
+    """The model's nominal joint angles (`Arm.q0`, from its model file)."""
+    return np.asarray(model.arm.q0, float)
 
 
 def make_controller(name: str):

@@ -294,7 +294,7 @@ def _build_arm(arm_spec, source):
     base_p = t.array("base_xyz", [(3,)], default=np.zeros(3))
     rows = {k: [] for k in ("joint_R", "joint_p", "axis", "mass", "com", "inertia", "volume", "cob",
                             "added_mass", "drag_linear", "drag_quadratic", "drag_quadratic_norm",
-                            "drag_point", "friction_viscous", "friction_coulomb")}
+                            "drag_point", "friction_viscous", "friction_coulomb", "q0")}
     tau_q = []
     prev_R, prev_p = base_R, base_p          # fixed part before the next joint's rotation
     R_prev_a = np.eye(3)
@@ -353,6 +353,7 @@ def _build_arm(arm_spec, source):
         rows["drag_point"].append(R_li @ L.array("drag_point", [(3,)], default=L.data.get("com", np.zeros(3))))
         rows["friction_viscous"].append(L.number("friction_viscous", 0.0, nonneg=True))
         rows["friction_coulomb"].append(L.number("friction_coulomb", 0.0, nonneg=True))
+        rows["q0"].append(L.number("q0", 0.0))
         tau_q.append(L.number("tau_max", math.inf, positive=True))
     if kin == "dh":
         tool_R, tool_p = prev_R, prev_p
@@ -363,14 +364,15 @@ def _build_arm(arm_spec, source):
     shapes = {"joint_R": (0, 3, 3), "joint_p": (0, 3), "axis": (0, 3), "mass": (0,), "com": (0, 3),
               "inertia": (0, 3, 3), "volume": (0,), "cob": (0, 3), "added_mass": (0, 6, 6),
               "drag_linear": (0, 3), "drag_quadratic": (0, 3), "drag_quadratic_norm": (0,),
-              "drag_point": (0, 3), "friction_viscous": (0,), "friction_coulomb": (0,)}
+              "drag_point": (0, 3), "friction_viscous": (0,), "friction_coulomb": (0,), "q0": (0,)}
     leaves = {k: _leaf(np.array(v, dtype=float) if n else np.zeros(shapes[k])) for k, v in rows.items()}
     arm = Arm(**leaves, tool_R=_leaf(tool_R), tool_p=_leaf(tool_p))
     return arm, np.array(tau_q, dtype=float)
 
 
 def q0_of(spec: dict):
-    """Initial joint angles [rad] named by the model file (`q0` per link, default 0)."""
+    """Initial joint angles [rad] named by the model file (`q0` per link, default 0); the
+    built model carries them as `Arm.q0`."""
     return np.array([float(l.get("q0", 0.0)) for l in spec.get("arm", {}).get("link", [])])
 
 

@@ -158,7 +158,7 @@ def simulate(model: Model, controller: Controller, gains, nominal, scn: scenario
     """Run `steps` (default scn.steps) control periods of the closed loop.
 
     q0 (n,): centre of the joint references and the initial joint angles before scn.dq0
-    (default zeros; e.g. `io.q0_of(spec)` for a preset's nominal pose). state0 replaces
+    (default zeros; e.g. `model.arm.q0`, the model file's nominal pose). state0 replaces
     the scenario's initial state. smooth=True uses saturate_smooth(sat_width) and the
     smooth metrics (delta, width_max). checkpoint: levels of nested jax.checkpoint for
     reverse mode (False/0 none, True/1 each period, L ≥ 2 nested segments: see

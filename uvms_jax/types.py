@@ -74,6 +74,9 @@ class Arm:
     drag_quadratic_norm (n,)  F = -c ||v_r|| v_r (Simurv's 1/2 rho C_D A)
     drag_point (n, 3)         where link drag acts (Simurv: the COM)
     friction_viscous (n,), friction_coulomb (n,)   tau_f = f_v qd + f_c tanh(qd / w)
+    q0 (n,)                   nominal (initial) joint angles named by the model file [rad];
+                              not used by the dynamics: missions start there and centre
+                              their joint references on it
     tool_R (3, 3), tool_p (3,)  end-effector frame in the last link frame
     """
     joint_R: jax.Array
@@ -91,6 +94,7 @@ class Arm:
     drag_point: jax.Array
     friction_viscous: jax.Array
     friction_coulomb: jax.Array
+    q0: jax.Array
     tool_R: jax.Array
     tool_p: jax.Array
 

@@ -138,7 +138,7 @@ def _extension(model: Model, tau) -> list:
                    f'cob="{_fmt(a.cob[i])}" drag_linear="{_fmt(a.drag_linear[i])}" '
                    f'drag_quadratic="{_fmt(a.drag_quadratic[i])}" '
                    f'drag_quadratic_norm="{_fmt(a.drag_quadratic_norm[i])}" '
-                   f'drag_point="{_fmt(a.drag_point[i])}"{t}>\n'
+                   f'drag_point="{_fmt(a.drag_point[i])}" q0="{_fmt(a.q0[i])}"{t}>\n'
                    f'{ind}<uvms:added_mass>{_mat_text(a.added_mass[i], ind)}</uvms:added_mass>\n'
                    '  </uvms:hydrodynamics>\n')
     return out
@@ -575,7 +575,6 @@ def load_urdf(path, hydro=None, tool_link: str | None = None) -> Model:
         if h_links:
             _overlay(L, dict(h_links[i]), _LINK_HYDRO, f"{hsrc}: [[arm.link]][{i}]",
                      groups=[("added_mass", "added_mass_linear", "added_mass_angular")])
-        L.pop("q0", None)
         tau += list(_tau(src, L.pop("tau_max", math.inf), f"<joint name={b['joint'].get('name')!r}>", 1))
         L.update(origin_xyz=b["p"].tolist(), origin_R=np.asarray(b["R"]).tolist())
         arm_links.append(L)
