@@ -196,8 +196,11 @@ def choose_beta(results, betas, say):
             scores[[r[1] for r in runs]] = np.inf                        # diverged: never chosen
             table[f"{scn_name} seed {seed}"] = J[:, :6].sum(axis=1).tolist()
     if not np.isfinite(scores).any():
-        raise UsageError(f"every β of {betas} diverges on the β-choice draws; give --beta")
-    best = betas[int(np.argmin(scores))]
+        say(f"  warning: every β of {betas} diverges on the β-choice draws; reporting β = {betas[0]} "
+            f"(give --beta to choose)")
+        best = betas[0]
+    else:
+        best = betas[int(np.argmin(scores))]
     say(f"  beta sweep {betas} on S1, S2 x seeds {list(BETA_SEEDS)}: normalised score "
         f"{np.round(scores, 3).tolist()} -> beta = {best}")
     return best, {"betas": betas, "seeds": list(BETA_SEEDS), "spread": BETA_SPREAD,
@@ -231,8 +234,14 @@ def _cause(job, s, j, ours_best, paper_best, ours):
     o, p = ours_best[0], paper_best[0]
     vo, vp = ours[o][j], ours[p][j]
     gap = f"here {o} {_fmt(vo)} vs {p} {_fmt(vp)} ({(vp / vo - 1) * 100:+.0f} %)" if vo > 0 else ""
-    if j >= 6:
-        return f"J{j + 1}: {gap}; a whole-run index, not one axis's loop."
+    if j == 7:
+        pos = lambda c: sum(ours[c][:3])
+        return (f"J8: {gap}; a whole-run index: {o} spends the least thrust while its position errors "
+                f"J1+J2+J3 are {pos(o) / pos(p):.2g}× {p}'s ({_fmt(pos(o))} vs {_fmt(pos(p))}).")
+    if j == 6:
+        k_o, k_p = (loop_gains(job.missions[(s, c)])[0][:3].min() for c in (o, p))
+        return (f"J7: {gap}; the peak position error; the softest position axis of {o} has "
+                f"k = {k_o:.3g}, of {p} k = {k_p:.3g} (linearised loops).")
     M = np.diag(np.asarray(ik_free_mass(job, s), float))
     parts = []
     for c in (o, p):
