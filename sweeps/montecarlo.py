@@ -13,13 +13,15 @@ An uncertainty spec (TOML) names a distribution per quantity::
     high = 1.05
 
 Quantities (model): mass_scale, added_mass_scale, damping_scale (vehicle D_L, D_Q and link
-drag), com_shift, cob_shift (vehicle, metres, the same draw on all three axes' σ),
-payload (kg at the end effector, added to the last link); (disturbance, see
+drag), com_shift, cob_shift (vehicle, metres: the distribution is drawn independently
+for each of the three axes, samples.csv columns NAME_x, NAME_y, NAME_z), payload (kg at
+the end effector, added to the last link); (disturbance, see
 `uvms_jax.scenarios.DisturbanceSpec`): current_scale, current_phase, gm_sigma,
 noise_pos, noise_att, noise_lin_vel, noise_ang_vel, noise_q, noise_qd, init_pos,
 init_att — these are spreads, given as `value = x`. Distributions: uniform(low, high),
 normal(mean, std), lognormal(mean, sigma) (of the log), fixed(value). Without a file the
-DEFAULT below is used. All controllers see the same draws.
+DEFAULT below is used. All controllers see the same draws. --controllers (or its
+synonym --controller) names the controllers, comma-separated (default proposed).
 
 Writes samples.csv (one row per sample and controller: the drawn values and J1..J8,
 loss, diverged, failed), appended and flushed per chunk of --chunk samples so a rerun
@@ -41,6 +43,7 @@ from .cli import UsageError, resolve_model
 from .output import out_dir, write_json, write_manifest
 
 MODEL_KEYS = ("mass_scale", "added_mass_scale", "damping_scale", "com_shift", "cob_shift", "payload")
+VECTOR_KEYS = ("com_shift", "cob_shift")       # drawn per axis: (samples, 3)
 DIST_KEYS = ("current_scale", "current_phase", "current_yaw", "gm_sigma", "noise_pos", "noise_att", "noise_lin_vel",
              "noise_ang_vel", "noise_q", "noise_qd", "init_pos", "init_att")
 
@@ -112,25 +115,52 @@ def read_spec(path):
 
 
 def draw_model_values(unc, samples, rng):
-    """{name: (samples,) array} for the model quantities."""
+    """{name: array} for the model quantities: (samples,) for the scalars, (samples, 3) for
+    com_shift and cob_shift (each axis an independent draw of the same distribution)."""
     vals = {}
     for name in MODEL_KEYS:
         if name not in unc:
             continue
         kind, v = unc[name]
+        shape = (samples, 3) if name in VECTOR_KEYS else (samples,)
         if kind == "uniform":
-            vals[name] = rng.uniform(v["low"], v["high"], samples)
+            vals[name] = rng.uniform(v["low"], v["high"], shape)
         elif kind == "normal":
-            vals[name] = rng.normal(v["mean"], v["std"], samples)
+            vals[name] = rng.normal(v["mean"], v["std"], shape)
         elif kind == "lognormal":
-            vals[name] = np.exp(rng.normal(v["mean"], v["sigma"], samples))
+            vals[name] = np.exp(rng.normal(v["mean"], v["sigma"], shape))
         else:
-            vals[name] = np.full(samples, v["value"])
+            vals[name] = np.full(shape, v["value"])
     return vals
 
 
+def value_columns(values):
+    """samples.csv column names of the drawn values (NAME_x/_y/_z for the per-axis shifts)."""
+    cols = []
+    for k, v in values.items():
+        cols += [f"{k}_{a}" for a in "xyz"] if np.ndim(v) == 2 else [k]
+    return cols
+
+
+def value_cells(values, i):
+    """The drawn values of sample i, in the order of value_columns."""
+    return [float(x) for v in values.values() for x in np.ravel(v[i])]
+
+
+def disturbance_spec(path, command):
+    """The DisturbanceSpec of an uncertainty file's disturbance quantities, for commands
+    that sample disturbances only (a model quantity in the file is a UsageError)."""
+    from uvms_jax import scenarios
+    unc, _ = read_spec(path)
+    model = [k for k in unc if k in MODEL_KEYS]
+    if model:
+        raise UsageError(f"{path}: {command} samples disturbances only; {model[0]} is for uvms montecarlo")
+    return scenarios.DisturbanceSpec(**{k: unc[k][1]["value"] for k in DIST_KEYS if k in unc})
+
+
 def perturb(model, v):
-    """The model with one draw `v` ({name: scalar}) applied; pure JAX (vmappable)."""
+    """The model with one draw `v` ({name: scalar}; com_shift, cob_shift: scalar or (3,),
+    a vehicle-frame offset) applied; pure JAX (vmappable)."""
     import jax.numpy as jnp
     veh, arm = model.vehicle, model.arm
     ms = v.get("mass_scale", 1.0)
@@ -140,8 +170,8 @@ def perturb(model, v):
         veh, mass=veh.mass * ms, inertia=veh.inertia * ms, weight=veh.weight * ms,
         added_mass=veh.added_mass * am, damping_linear=veh.damping_linear * ds,
         damping_quadratic=veh.damping_quadratic * ds,
-        com=veh.com + v.get("com_shift", 0.0) * jnp.ones(3, veh.com.dtype),
-        cob=veh.cob + v.get("cob_shift", 0.0) * jnp.ones(3, veh.cob.dtype))
+        com=veh.com + jnp.broadcast_to(jnp.asarray(v.get("com_shift", 0.0), veh.com.dtype), (3,)),
+        cob=veh.cob + jnp.broadcast_to(jnp.asarray(v.get("cob_shift", 0.0), veh.cob.dtype), (3,)))
     mass = arm.mass * ms
     inertia = arm.inertia * ms
     com = arm.com
@@ -227,10 +257,7 @@ def run(args) -> int:
     for k, thr in failure.items():
         if k not in J_NAMES or isinstance(thr, bool) or not isinstance(thr, (int, float)) or not math.isfinite(thr):
             raise UsageError(f"[montecarlo.failure].{k}: expected J1..J8 = a finite threshold")
-    ctrls = [c.strip() for c in args.controllers.split(",") if c.strip()]
-    for c in ctrls:
-        if c not in CONTROLLERS:
-            raise UsageError(f"--controllers: unknown controller {c!r} (choose from {', '.join(CONTROLLERS)})")
+    ctrls = controllers_of(args, CONTROLLERS)
     seed = args.seed if args.seed is not None else int(mc.get("seed", 0))
     if args.chunk < 1:
         raise UsageError(f"--chunk must be >= 1, got {args.chunk}")
@@ -243,9 +270,10 @@ def run(args) -> int:
     values = draw_model_values(unc, samples, rng)
     spec = scenarios.DisturbanceSpec(**{k: unc[k][1]["value"] for k in DIST_KEYS if k in unc})
     keys = jax.random.split(jax.random.PRNGKey(seed), samples)
-    header = ["sample", "controller"] + list(values) + J_NAMES + ["loss", "diverged", "failed"]
+    header = ["sample", "controller"] + value_columns(values) + J_NAMES + ["loss", "diverged", "failed"]
     resolved = {"scenario": args.scenario, "controllers": ctrls, "gains": args.gains, "duration": args.duration,
                 "samples": samples, "seed": seed, "model": base.name, "x64": bool(args.x64),
+                "current_model": args.current_model or "fossen",
                 "failure": failure, "uncertainty": {k: [v[0], v[1]] for k, v in unc.items()}}
     csv_path, man_path = out / "samples.csv", out / "manifest.json"
     done = _resume(csv_path, man_path, resolved, header)
@@ -254,7 +282,8 @@ def run(args) -> int:
         _append(csv_path, [",".join(header)])
     chunk = min(args.chunk, samples)
     mesh = batch_mesh(chunk)          # the samples of a chunk are sharded over the devices
-    missions = {c: build(base, args.scenario, c, args.gains, args.duration, dtype) for c in CONTROLLERS}
+    missions = {c: build(base, args.scenario, c, args.gains, args.duration, dtype, args.current_model)
+                for c in CONTROLLERS}
     m = missions[ctrls[0]]
     prog = program(m.planner)         # one program for every controller (the gains pick it)
     shared = replicate((m.scenario, m.model, m.nominal, m.q0, m.planner_params, spec), mesh)
@@ -273,7 +302,7 @@ def run(args) -> int:
             J, div = fetch(prog(vals_c, shard_leading(np.asarray(keys)[idx], mesh), gains, *shared))
             J, div = np.asarray(J, float)[: hi - lo], np.asarray(div, bool)[: hi - lo]
             _, failed, loss = summarise(J, div, failure)
-            lines = [",".join(_cell(x) for x in [i, c] + [values[k][i] for k in values] + list(J[i - lo])
+            lines = [",".join(_cell(x) for x in [i, c] + value_cells(values, i) + list(J[i - lo])
                               + [float(loss[i - lo]), bool(div[i - lo]), bool(failed[i - lo])])
                      for i in range(lo, hi) if row + i >= done]
             _append(csv_path, lines)
@@ -294,6 +323,25 @@ def run(args) -> int:
     _boxplots(out, rows, ctrls)
     say(f"wrote {out}/samples.csv, summary.json, boxplots.png")
     return 0
+
+
+def controllers_of(args, known):
+    """The controllers named by --controllers or its synonym --controller (comma-separated;
+    default proposed); giving both, naming none, an unknown name or a repeat is a UsageError."""
+    given = [(f, getattr(args, f.lstrip("-").replace("-", "_"), None)) for f in ("--controllers", "--controller")]
+    given = [(f, v) for f, v in given if v is not None]
+    if len(given) == 2:
+        raise UsageError("give --controllers or --controller (the same flag), not both")
+    flag, text = given[0] if given else ("--controllers", "proposed")
+    ctrls = [c.strip() for c in text.split(",") if c.strip()]
+    if not ctrls:
+        raise UsageError(f"{flag}: name at least one controller (choose from {', '.join(known)})")
+    for c in ctrls:
+        if c not in known:
+            raise UsageError(f"{flag}: unknown controller {c!r} (choose from {', '.join(known)})")
+    if len(set(ctrls)) != len(ctrls):
+        raise UsageError(f"{flag}: a controller is named twice ({text})")
+    return ctrls
 
 
 def _cell(x):

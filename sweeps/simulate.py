@@ -7,6 +7,7 @@ controller), and the tip path in S3.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 
@@ -19,6 +20,9 @@ from .output import out_dir, write_json, write_manifest
 def _check(args):
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise UsageError(f"--duration must be a positive number, got {args.duration}")
+    if args.seed is not None and args.uncertainty is None:
+        raise UsageError("--seed needs --uncertainty FILE: without spreads every seed is the same "
+                         "(deterministic) mission")
 
 
 def run(args) -> int:
@@ -29,11 +33,15 @@ def run(args) -> int:
     from uvms_jax.controllers import common
     from .mission import build, run as run_mission
 
+    from .montecarlo import disturbance_spec
     dtype = jnp.float64 if args.x64 else jnp.float32
-    mission = build(resolve_model(args), args.scenario, args.controller, args.gains, args.duration, dtype)
-    # the default disturbance spec has zero spreads: a seed changes nothing until an
-    # uncertainty spec is given (uvms montecarlo); it is drawn so the path is the same
-    dist = scenarios.draw(mission.scenario, jax.random.PRNGKey(args.seed or 0))
+    # the disturbance spreads of --uncertainty (none: zero spreads, the paper's deterministic
+    # case), drawn with seed --seed as uvms sweep draws its seed s
+    spec = None if args.uncertainty is None else disturbance_spec(args.uncertainty, "uvms simulate")
+    mission = build(resolve_model(args), args.scenario, args.controller, args.gains, args.duration, dtype,
+                    args.current_model)
+    seed = args.seed if args.seed is not None else 0
+    dist = scenarios.draw(mission.scenario, jax.random.PRNGKey(seed), spec)
     t0 = time.perf_counter()
     J, carry, traj = run_mission(mission, record=True, dist=dist)
     jax.block_until_ready(J)
@@ -52,7 +60,9 @@ def run(args) -> int:
     theta_true = np.asarray(jax.jit(jax.vmap(common.system_restoring_params, in_axes=(None, 0)))(
         mission.model, jnp.asarray(tr.q)))                 # one compiled program, not eager ops
     write_manifest(out, args, {"steps": int(mission.scenario.steps), "wall_s": wall,
-                               "model": mission.model.name})
+                               "model": mission.model.name, "seed": seed,
+                               "current_model": scenarios.current_model_of(mission.scenario),
+                               "disturbance": None if spec is None else dataclasses.asdict(spec)})
     _plots(out, tr, mission, theta_true, args)
     if not args.quiet:
         js = "  ".join(f"{k}={v:.4g}" for k, v in result.items() if k.startswith("J"))

@@ -64,6 +64,77 @@ def test_simulate_writes_outputs(capsys, tmp_path):
     assert json.loads((tmp_path / "manifest.json").read_text())["versions"]["jax"]
 
 
+UNC = "[uncertainty.init_pos]\nvalue = 0.1\n[uncertainty.noise_pos]\nvalue = 0.01\n"
+
+
+def test_simulate_seed_draws_the_uncertainty_spreads(capsys, tmp_path):
+    """--seed s with --uncertainty FILE runs the disturbance draw PRNGKey(s) of those spreads
+    (as uvms sweep's seed s): the metrics equal the library's mission on that draw, not on
+    another seed's. The mission is test_simulate_writes_outputs' (one compiled program)."""
+    import jax
+    import jax.numpy as jnp
+    import uvms_jax
+    from uvms_jax import scenarios
+    from sweeps.mission import build, run as run_mission
+    unc = tmp_path / "unc.toml"
+    unc.write_text(UNC)
+    rc, _, err = run(capsys, "simulate", "--model", MODEL, "--scenario", "S1", "--duration", "0.2",
+                     "--uncertainty", str(unc), "--seed", "4", "--out", str(tmp_path), "--quiet")
+    assert rc == 0, err
+    met = json.loads((tmp_path / "metrics.json").read_text())
+    man = json.loads((tmp_path / "manifest.json").read_text())
+    assert man["seed"] == 4 and man["disturbance"]["init_pos"] == 0.1 and man["disturbance"]["noise_pos"] == 0.01
+    m = build(uvms_jax.load_model_file(MODEL), "S1", "proposed", None, 0.2, jnp.float32)
+    spec = scenarios.DisturbanceSpec(init_pos=0.1, noise_pos=0.01)
+    J = {s: np.asarray(run_mission(m, record=True, dist=scenarios.draw(m.scenario, jax.random.PRNGKey(s), spec))[0],
+                       float) for s in (3, 4)}
+    got = [met[f"J{i}"] for i in range(1, 9)]
+    assert got == pytest.approx(J[4].tolist(), rel=1e-6)
+    assert got != pytest.approx(J[3].tolist(), rel=1e-3)          # the seed matters
+
+
+def test_simulate_current_model_reaches_the_mission(capsys, tmp_path):
+    """--current-model relative runs the mission with the relative-velocity current model:
+    the library's J for that model, not the default's. The current is a drawn Gauss-Markov
+    one on S1 (test_simulate_writes_outputs' program: a scenario name is static)."""
+    import jax
+    import jax.numpy as jnp
+    import uvms_jax
+    from uvms_jax import scenarios
+    from sweeps.mission import build, run as run_mission
+    (tmp_path / "unc.toml").write_text("[uncertainty.gm_sigma]\nvalue = 0.3\n")
+    rc, _, err = run(capsys, "simulate", "--model", MODEL, "--scenario", "S1", "--duration", "0.2",
+                     "--uncertainty", str(tmp_path / "unc.toml"), "--current-model", "relative",
+                     "--out", str(tmp_path), "--quiet")
+    assert rc == 0, err
+    got = [json.loads((tmp_path / "metrics.json").read_text())[f"J{i}"] for i in range(1, 9)]
+    assert json.loads((tmp_path / "manifest.json").read_text())["current_model"] == "relative"
+    J = {}
+    for c in ("relative", "fossen"):
+        m = build(uvms_jax.load_model_file(MODEL), "S1", "proposed", None, 0.2, jnp.float32, c)
+        dist = scenarios.draw(m.scenario, jax.random.PRNGKey(0), scenarios.DisturbanceSpec(gm_sigma=0.3))
+        J[c] = np.asarray(run_mission(m, record=True, dist=dist)[0], float)
+    assert got == pytest.approx(J["relative"].tolist(), rel=1e-6)
+    assert got != pytest.approx(J["fossen"].tolist(), rel=1e-6)
+
+
+@pytest.mark.parametrize("body, flags, needle", [
+    (None, ["--seed", "1"], "--seed needs --uncertainty FILE"),
+    ("[uncertainty.mass_scale]\ndist = 'uniform'\nlow = 0.9\nhigh = 1.1\n", [],
+     "uvms simulate samples disturbances only; mass_scale is for uvms montecarlo"),
+    ("[uncertainty.noise_pos]\ndist = 'normal'\nmean = 0\nstd = 1\n", [], "spread is given as value"),
+    ("[uncertainty.noise_xyz]\nvalue = 1\n", [], "unknown quantity"),
+])
+def test_simulate_bad_uncertainty_exits_2(capsys, tmp_path, body, flags, needle):
+    argv = ["simulate", "--model", MODEL, "--scenario", "S1", "--duration", "0.2", "--out", str(tmp_path / "o")]
+    if body is not None:
+        (tmp_path / "unc.toml").write_text(body)
+        argv += ["--uncertainty", str(tmp_path / "unc.toml")]
+    rc, _, err = run(capsys, *argv, *flags)
+    lines = [l for l in err.splitlines() if l.strip()]
+    assert rc == 2 and len(lines) == 1 and needle in lines[0], err
+
+
 def test_export_urdf_round_trips(capsys, tmp_path):
     import uvms_jax
     from uvms_jax import urdf

@@ -319,13 +319,15 @@ def test_joint_pid_and_combine(paper_nominal):
     ctrl = common.combine(proposed.make(), joint_pid.make(integral="dt"))
     gains = common.Combined(vehicle=proposed.paper_gains(), joints=joint_pid.paper_gains(n))
     meas = Measurement(x, jnp.zeros(6 + n))
-    cs = ctrl.init(gains, paper_nominal, meas, ref)
-    tau, cs = ctrl.step(gains, cs, paper_nominal, meas, ref, DT)
-    tau_v, _ = proposed.make().step(gains.vehicle, cs.vehicle, paper_nominal, meas, ref, DT)
+    cs0 = ctrl.init(gains, paper_nominal, meas, ref)
+    tau, cs = ctrl.step(gains, cs0, paper_nominal, meas, ref, DT)
+    # the vehicle rows are the vehicle controller's own step from the same state
+    tau_v, cs_v = proposed.make().step(gains.vehicle, cs0.vehicle, paper_nominal, meas, ref, DT)
+    np.testing.assert_allclose(tau[:6], tau_v, rtol=1e-12)
+    jax.tree_util.tree_map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-12), cs.vehicle, cs_v)
     q_e = ref.q - x.q
     np.testing.assert_allclose(tau[6:], gains.joints.Kp_q * q_e + gains.joints.Ki_q * q_e * DT
                                + gains.joints.Kd_q * (-x.qd), rtol=1e-12)
-    assert tau.shape == (6 + n,)
     np.testing.assert_allclose(joint_pid.paper_gains(6).Kd_q, [500, 500, 500, 200, 200, 200])
     with pytest.raises(ValueError):
         pid.make(integral="trapezoid")

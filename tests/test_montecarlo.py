@@ -9,7 +9,7 @@ import pytest
 
 import uvms_jax as u
 from sweeps.cli import main
-from sweeps.montecarlo import perturb
+from sweeps.montecarlo import DEFAULT_FAILURE, draw_model_values, perturb
 
 MODEL = str(Path(__file__).parent / "models" / "phoenix_2link.toml")   # plumbing: the two-link test model
 
@@ -29,31 +29,132 @@ def test_perturb_scales_and_payload():
     mom = float(p.arm.mass[-1]) * np.asarray(p.arm.com[-1])
     ref = 1.1 * float(m.arm.mass[-1]) * np.asarray(m.arm.com[-1]) + 10.0 * np.asarray(m.arm.tool_p)
     np.testing.assert_allclose(mom, ref, rtol=1e-12)
-    assert np.all(np.linalg.eigvalsh(np.asarray(p.arm.inertia[-1])) > 0)
+    # and its second moment: the inertia about the link frame's origin is the scaled link's
+    # plus the payload's as a point mass at the tool point (parallel axes, computed here)
+    def about_origin(m, c, I_c):
+        return I_c + m * (c @ c * np.eye(3) - np.outer(c, c))
+    r = np.asarray(m.arm.tool_p)
+    want = about_origin(1.1 * float(m.arm.mass[-1]), np.asarray(m.arm.com[-1]), 1.1 * np.asarray(m.arm.inertia[-1])) \
+        + about_origin(10.0, r, np.zeros((3, 3)))
+    got = about_origin(float(p.arm.mass[-1]), np.asarray(p.arm.com[-1]), np.asarray(p.arm.inertia[-1]))
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
     # no draw, no change
     q = perturb(m, {})
     np.testing.assert_array_equal(np.asarray(q.arm.inertia), np.asarray(m.arm.inertia))
 
 
-def test_montecarlo_two_controllers_same_draws(capsys, tmp_path):
-    rc, _, err = run(capsys, "montecarlo", "--model", MODEL, "--scenario", "S1", "--controllers", "proposed,smc",
-                     "--samples", "3", "--chunk", "2", "--duration", "0.1", "--out", str(tmp_path), "--quiet")
-    assert rc == 0, err
-    s = json.loads((tmp_path / "summary.json").read_text())
+MC_FLAGS = ["--model", MODEL, "--scenario", "S1", "--samples", "3", "--chunk", "2", "--duration", "0.1", "--quiet"]
+VALUES = ["mass_scale", "added_mass_scale", "damping_scale", "com_shift_x", "com_shift_y", "com_shift_z", "payload"]
+
+
+@pytest.fixture(scope="module")
+def two_controllers(tmp_path_factory):
+    """proposed and smc on the default uncertainty: 3 samples, chunks of 2 (one program)."""
+    out = tmp_path_factory.mktemp("mc") / "two"
+    assert main(["montecarlo", *MC_FLAGS, "--controllers", "proposed,smc", "--out", str(out)]) == 0
+    return out
+
+
+def _rows(path):
+    lines = path.read_text().splitlines()
+    header = lines[0].split(",")
+    return header, [dict(zip(header, l.split(","))) for l in lines[1:]]
+
+
+def test_montecarlo_two_controllers_same_draws(capsys, two_controllers, tmp_path):
+    s = json.loads((two_controllers / "summary.json").read_text())
     for k in [f"J{i}" for i in range(1, 9)] + ["loss"]:
         assert set(s[k]) == {"mean", "std", "q05", "q50", "q95", "worst"}
-    assert s["samples"] == 3 and 0.0 <= s["failure_rate"] <= 1.0 and set(s["by_controller"]) == {"proposed", "smc"}
-    lines = (tmp_path / "samples.csv").read_text().splitlines()
-    assert len(lines) == 1 + 2 * 3
-    rows = [l.split(",") for l in lines[1:]]
-    # the same drawn values for both controllers
-    assert [r[2:7] for r in rows[:3]] == [r[2:7] for r in rows[3:]]
-    assert (tmp_path / "boxplots.png").stat().st_size > 5000
+    assert s["samples"] == 3 and set(s["by_controller"]) == {"proposed", "smc"}
+    header, rows = _rows(two_controllers / "samples.csv")
+    assert len(rows) == 2 * 3 and header[2:2 + len(VALUES)] == VALUES
+    # the failure rate is the fraction of samples that diverged or broke a threshold (J7 > 2)
+    for c in ("proposed", "smc"):
+        sel = [r for r in rows if r["controller"] == c]
+        failed = [r["diverged"] == "true" or any(float(r[j]) > t for j, t in DEFAULT_FAILURE.items()) for r in sel]
+        assert [r["failed"] == "true" for r in sel] == failed
+        assert s["by_controller"][c]["failure_rate"] == pytest.approx(np.mean(failed))
+        ok = [r for r in sel if r["diverged"] != "true"]
+        assert s["by_controller"][c]["loss"]["worst"] == pytest.approx(
+            max(sum(float(r[f"J{i}"]) for i in range(1, 7)) for r in ok), rel=1e-12)
+    # the same drawn values for both controllers, different J
+    assert [[r[k] for k in VALUES] for r in rows[:3]] == [[r[k] for k in VALUES] for r in rows[3:]]
+    assert [r["J1"] for r in rows[:3]] != [r["J1"] for r in rows[3:]]
+    assert (two_controllers / "boxplots.png").stat().st_size > 5000
     # the same seed gives the same numbers
-    rc, _, _ = run(capsys, "montecarlo", "--model", MODEL, "--scenario", "S1", "--controllers", "proposed,smc",
-                   "--samples", "3", "--chunk", "2", "--duration", "0.1", "--out", str(tmp_path / "again"),
-                   "--quiet")
-    assert (tmp_path / "again" / "samples.csv").read_text() == "\n".join(lines) + "\n"
+    rc, _, _ = run(capsys, "montecarlo", *MC_FLAGS, "--controllers", "proposed,smc", "--out", str(tmp_path / "again"))
+    assert rc == 0
+    assert (tmp_path / "again" / "samples.csv").read_text() == (two_controllers / "samples.csv").read_text()
+
+
+def test_controller_flag_picks_the_controllers(capsys, two_controllers, tmp_path):
+    """--controller (a synonym of --controllers) runs only the named controller(s), on the
+    draws the same seed gives any other run."""
+    _, both = _rows(two_controllers / "samples.csv")
+    rc, _, err = run(capsys, "montecarlo", *MC_FLAGS, "--controller", "smc", "--out", str(tmp_path / "smc"))
+    assert rc == 0, err
+    s = json.loads((tmp_path / "smc" / "summary.json").read_text())
+    assert s["controller"] == "smc" and set(s["by_controller"]) == {"smc"}
+    _, rows = _rows(tmp_path / "smc" / "samples.csv")
+    assert rows == [r for r in both if r["controller"] == "smc"]
+
+
+def test_current_model_reaches_the_missions(capsys, tmp_path):
+    """--current-model relative changes the samples (a drawn Gauss-Markov current flows) and
+    is part of the run's identity (a rerun into the same directory with the other model is
+    refused). S1 and the default model quantities keep the fixture's compiled program."""
+    from sweeps.montecarlo import DEFAULT        # its model quantities: the fixture's program
+    unc = "".join(f"[uncertainty.{k}]\n" + "".join(f"{kk} = {vv!r}\n" for kk, vv in v.items()) for k, v in DEFAULT.items())
+    (tmp_path / "unc.toml").write_text(unc + "[uncertainty.gm_sigma]\nvalue = 0.3\n")
+    flags = [*MC_FLAGS, "--uncertainty", str(tmp_path / "unc.toml")]
+    J1 = {}
+    for cm in ("relative", "fossen"):
+        rc, _, err = run(capsys, "montecarlo", *flags, "--current-model", cm, "--out", str(tmp_path / cm))
+        assert rc == 0, err
+        J1[cm] = [r["J1"] for r in _rows(tmp_path / cm / "samples.csv")[1]]
+    assert json.loads((tmp_path / "relative" / "manifest.json").read_text())["resolved"]["current_model"] == "relative"
+    assert J1["relative"] != J1["fossen"]
+    rc, _, err = run(capsys, "montecarlo", *flags, "--out", str(tmp_path / "relative"))
+    assert rc == 2 and "different Monte Carlo run" in err
+
+
+@pytest.mark.parametrize("flags, needle", [
+    (["--controller", "lqr"], "--controller: unknown controller 'lqr'"),
+    (["--controller", "pid,lqr"], "--controller: unknown controller 'lqr'"),
+    (["--controllers", "smc,smc"], "named twice"),
+    (["--controller", ","], "name at least one controller"),
+    (["--controller", "pid", "--controllers", "smc"], "not both"),
+])
+def test_bad_controller_names_exit_2(capsys, tmp_path, flags, needle):
+    rc, _, err = run(capsys, "montecarlo", *MC_FLAGS, *flags, "--out", str(tmp_path))
+    lines = [l for l in err.splitlines() if l.strip()]
+    assert rc == 2 and len(lines) == 1 and needle in lines[0], err
+
+
+def test_com_and_cob_shifts_are_drawn_per_axis():
+    """Each axis of the COM and COB shifts is its own draw of the configured distribution:
+    per-axis σ within 5 standard errors, axes uncorrelated (|r| < 5/√N), and perturb moves
+    the vehicle's COM / COB by the drawn 3-vector."""
+    import jax
+    N = 20000
+    unc = {"com_shift": ("normal", {"mean": 0.0, "std": 0.005}),
+           "cob_shift": ("uniform", {"low": -0.01, "high": 0.01})}
+    vals = draw_model_values(unc, N, np.random.default_rng(0))
+    m = u.load_model_file(MODEL)
+    p = jax.jit(jax.vmap(perturb, in_axes=(None, 0)))(m, {k: jnp.asarray(v) for k, v in vals.items()})
+    for name, sigma in (("com", 0.005), ("cob", 0.02 / np.sqrt(12))):
+        d = np.asarray(getattr(p.vehicle, name)) - np.asarray(getattr(m.vehicle, name))
+        assert d.shape == (N, 3)
+        np.testing.assert_allclose(d, vals[f"{name}_shift"], rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(d.std(axis=0), sigma, rtol=5 * np.sqrt(0.5 / N))   # 5 SE of a normal σ (a uniform's is smaller)
+        np.testing.assert_allclose(d.mean(axis=0), 0.0, atol=5 * sigma / np.sqrt(N))
+        r = np.corrcoef(d.T)
+        assert np.abs(r[np.triu_indices(3, 1)]).max() < 5 / np.sqrt(N), r
+    # a fixed shift moves all three axes by the value; no shift, no move
+    q = perturb(m, {"com_shift": jnp.asarray(0.01)})
+    np.testing.assert_allclose(np.asarray(q.vehicle.com) - np.asarray(m.vehicle.com), 0.01, rtol=1e-12)
+    fixed = draw_model_values({"cob_shift": ("fixed", {"value": 0.02})}, 4, np.random.default_rng(0))
+    np.testing.assert_array_equal(fixed["cob_shift"], np.full((4, 3), 0.02))
 
 
 @pytest.mark.parametrize("toml, needle", [

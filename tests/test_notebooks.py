@@ -1,13 +1,98 @@
 """The notebooks run top to bottom (short missions): every code cell is executed in order in
-one namespace, with the non-interactive matplotlib backend, in a scratch directory."""
+one namespace, with the non-interactive matplotlib backend, in a scratch directory; then a
+number that each notebook shows is checked against the library computing it another way:
 
+* quickstart: the mission's J (printed) against J1 integrated from its own recorded
+  trajectory, and against the S2/proposed row of the Table 1 it prints (`uvms table`'s
+  batched program, float32, 6 significant digits);
+* sweep_and_montecarlo: the printed best set's loss_mean against one mission per seed
+  (`mission.run`, the sweep's seeds PRNGKey(s) and disturbance spreads);
+* tune_s2: the printed held-out loss, initial and tuned gains, against one mission per
+  held-out seed (PRNGKey(10⁶ + i), montecarlo's default disturbance spreads).
+
+The missions of the last two are float32, record=False and the same structure: one
+compiled program serves both."""
+
+import dataclasses
 import json
 from pathlib import Path
 
 import matplotlib
+import numpy as np
 import pytest
 
 NOTEBOOKS = sorted((Path(__file__).parent.parent / "notebooks").glob("*.ipynb"))
+F32 = dict(rtol=2e-4, atol=1e-6)       # float32 missions of 30 steps vs another program / float64
+
+
+def _missions_loss(gains_vehicle, scenario, duration, seeds, spec):
+    """Mean over seeds of J1 + ... + J6 (and the J's) of one proposed mission per seed on the
+    default preset, float32, through `sweeps.mission.run` (not the batch/tuning engines)."""
+    import jax
+    import jax.numpy as jnp
+    import uvms_jax as u
+    from uvms_jax import scenarios
+    from sweeps.mission import build, run
+    m = build(u.load_preset(), scenario, "proposed", None, duration, jnp.float32)
+    if gains_vehicle is not None:
+        vehicle = dataclasses.replace(m.gains.vehicle, **{k: jnp.broadcast_to(jnp.asarray(v, jnp.float32),
+                                                                             jnp.shape(getattr(m.gains.vehicle, k)))
+                                                          for k, v in gains_vehicle.items()})
+        m = dataclasses.replace(m, gains=dataclasses.replace(m.gains, vehicle=vehicle))
+    Js = []
+    for s in seeds:
+        J, carry, _ = run(m, record=False, dist=scenarios.draw(m.scenario, jax.random.PRNGKey(s), spec))
+        assert not bool(carry.diverged)
+        Js.append(np.asarray(J, np.float64))
+    Js = np.array(Js)
+    return float(Js[:, :6].sum(axis=1).mean()), Js
+
+
+def check_quickstart(ns, tmp_path):
+    J, traj, dt = np.asarray(ns["J"]), ns["traj"], float(ns["mission"].scenario.dt)
+    # J1 = ∫|e_x| dt, a left Riemann sum over the recorded samples
+    np.testing.assert_allclose(J[0], np.sum(np.abs(np.asarray(traj.e_pose)[:, 0])) * dt, rtol=1e-10)
+    lines = (tmp_path / "runs" / "notebook-table" / "table1.csv").read_text().splitlines()
+    rows = {tuple(l.split(",")[:2]): l.split(",") for l in lines[1:]}
+    header = lines[0].split(",")
+    row = rows[("S2", "proposed")]
+    table_J = np.array([float(row[header.index(f"J{i}")]) for i in range(1, 9)])
+    assert row[header.index("diverged")] == "false"
+    np.testing.assert_allclose(table_J, J, **F32)
+
+
+def check_sweep_and_montecarlo(ns, tmp_path):
+    from sweeps.design import parse
+    best, seeds = ns["best"], ns["SEEDS"]
+    from uvms_jax.scenarios import DisturbanceSpec
+    design = parse(ns["out"] / "design.toml")
+    spec = DisturbanceSpec(**design.disturbance)
+    assert design.disturbance                      # the notebook's spreads: seeds differ
+    loss, Js = _missions_loss({"K_s": float(best["K_s"]), "K_d": float(best["K_d"])}, "S2", ns["DURATION"],
+                              range(design.seed, design.seed + seeds), spec)
+    assert Js[0, 0] != Js[1, 0]
+    np.testing.assert_allclose(float(best["loss_mean"]), loss, **F32)
+    np.testing.assert_allclose(float(best["J1_mean"]), Js[:, 0].mean(), **F32)
+
+
+def check_tune_s2(ns, tmp_path):
+    from sweeps.montecarlo import DEFAULT, DIST_KEYS
+    from sweeps.tune import HOLDOUT_OFFSET
+    from uvms_jax.scenarios import DisturbanceSpec
+    rep = ns["rep"]
+    s2 = rep["scenarios"]["S2"]
+    spec = DisturbanceSpec(**{k: DEFAULT[k]["value"] for k in DIST_KEYS if k in DEFAULT})
+    seeds = range(HOLDOUT_OFFSET, HOLDOUT_OFFSET + rep["holdout_seeds"])
+    for which in ("initial", "tuned"):
+        assert s2[which]["diverged"] == 0
+        loss, Js = _missions_loss(rep[f"{which}_gains"], "S2", ns["DURATION"], seeds, spec)
+        np.testing.assert_allclose(s2[which]["loss"], loss, **F32, err_msg=which)
+        np.testing.assert_allclose(s2[which]["J8"], Js[:, 7].mean(), **F32, err_msg=which)
+    assert rep["tuned_gains"]["K_s"] != rep["initial_gains"]["K_s"]      # the tuner moved the gains
+
+
+CHECKS = {"quickstart.ipynb": check_quickstart, "sweep_and_montecarlo.ipynb": check_sweep_and_montecarlo,
+          "tune_s2.ipynb": check_tune_s2}
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
@@ -22,7 +107,9 @@ def test_notebook_runs(path, tmp_path, monkeypatch):
     for i, cell in enumerate(cells):
         src = "".join(cell["source"])
         exec(compile(src, f"{path.name}[cell {i}]", "exec"), ns)
+    assert path.name in CHECKS, f"{path.name}: add a check of what it shows to CHECKS"
+    CHECKS[path.name](ns, tmp_path)
 
 
 def test_there_are_notebooks():
-    assert NOTEBOOKS
+    assert {p.name for p in NOTEBOOKS} == set(CHECKS)

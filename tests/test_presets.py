@@ -23,11 +23,14 @@ from uvms_jax import io
 from uvms_jax.types import vehicle_mass_matrix
 
 D2R = np.pi / 180.0
+# the shipped presets, named here (not read from io.PRESETS): a preset that is dropped from
+# the registry or whose file does not load fails these tests; none is skipped
+SHIPPED = ("phoenix_smart3s", "romeo_maris", "bluerov2_heavy_alpha5")
 
 
 @pytest.fixture(scope="module")
 def models():
-    return {name: uvms_jax.load_preset(name) for name in io.PRESETS}
+    return {name: uvms_jax.load_preset(name) for name in SHIPPED}
 
 
 def _rest(model, q):
@@ -56,7 +59,7 @@ def _fk(model, q):
 # --- every preset -------------------------------------------------------------------
 
 def test_all_presets_load_and_are_finite(models):
-    assert set(models) == {"phoenix_smart3s", "romeo_maris", "bluerov2_heavy_alpha5"}
+    assert set(io.PRESETS) == set(SHIPPED)
     joints = {"phoenix_smart3s": 6, "romeo_maris": 7, "bluerov2_heavy_alpha5": 4}
     for name, m in models.items():
         assert m.name == name
@@ -65,7 +68,7 @@ def test_all_presets_load_and_are_finite(models):
             assert np.all(np.isfinite(np.asarray(leaf))), name
 
 
-@pytest.mark.parametrize("name", io.PRESETS)
+@pytest.mark.parametrize("name", SHIPPED)
 def test_mass_matrix_spd_at_q0(models, name):
     m = models[name]
     q0 = io.q0_of(io.preset_spec(name))
@@ -284,8 +287,14 @@ def test_bluerov_alpha5_forward_kinematics(models, q, ref):
 
 def test_bluerov_mass_matrix_q0(models):
     m = models[BLUE]
-    _, M = _rest(m, io.q0_of(io.preset_spec(BLUE)))
-    # vehicle block contains the folded vehicle plus the moving links; joint inertias are
-    # of the order of the links' m d^2 (1e-4 .. 3e-2 kg m^2)
-    assert np.all(np.diag(M)[:6] > np.diag(np.asarray(vehicle_mass_matrix(m))) - 1e-12)
+    q0 = io.q0_of(io.preset_spec(BLUE))
+    _, M = _rest(m, q0)
+    # the translational block is the folded vehicle's plus the links' (rigid: each link's mass
+    # times I, as the links translate with the vehicle; added mass: computed without it)
+    rigid = dataclasses.replace(m, arm=dataclasses.replace(m.arm, added_mass=0 * m.arm.added_mass))
+    _, M_rigid = _rest(rigid, q0)
+    Mv = np.asarray(vehicle_mass_matrix(m))
+    np.testing.assert_allclose(M_rigid[:3, :3] - Mv[:3, :3], float(np.sum(np.asarray(m.arm.mass))) * np.eye(3),
+                               atol=1e-10)
+    # joint inertias are of the order of the links' m d^2 (1e-4 .. 3e-2 kg m^2)
     assert np.all((np.diag(M)[6:] > 5e-5) & (np.diag(M)[6:] < 0.05))

@@ -75,11 +75,13 @@ max = 200
 """)
     t = d.table
     assert t.shape == (20, 2)
-    assert np.all((t[:, 0] >= 0.001) & (t[:, 0] <= 10)) and np.all((t[:, 1] >= 100) & (t[:, 1] <= 200))
-    if method == "lhs":   # one point per stratum of each dimension (log space for beta)
-        u0 = (np.log(t[:, 0]) - np.log(0.001)) / (np.log(10) - np.log(0.001))
-        assert sorted(np.floor(u0 * 20).astype(int)) == list(range(20))
-        assert sorted(np.floor((t[:, 1] - 100) / 100 * 20).astype(int)) == list(range(20))
+    # back to the unit cube (beta in log space): u in [0, 1)
+    u = np.stack([(np.log(t[:, 0]) - np.log(0.001)) / (np.log(10) - np.log(0.001)), (t[:, 1] - 100) / 100], axis=1)
+    if method == "random":   # uniform draws of numpy's default_rng(seed)
+        np.testing.assert_allclose(u, np.random.default_rng(3).random((20, 2)), rtol=1e-12, atol=1e-12)
+    else:                    # one point per stratum of each dimension
+        for j in range(2):
+            assert sorted(np.floor(u[:, j] * 20).astype(int)) == list(range(20))
     again = parse_text(f"[sweep]\nmethod = '{method}'\nsamples = 20\nseed = 3\n"
                        "[sweep.gains.beta]\nmin = 0.001\nmax = 10\nscale = 'log'\n"
                        "[sweep.gains.'K_s[0]']\nmin = 100\nmax = 200\n")

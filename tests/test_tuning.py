@@ -215,10 +215,18 @@ def test_cli_tune_writes_readable_outputs(capsys, tmp_path):
     rep = json.loads((out / "report.json").read_text())
     s2 = rep["scenarios"]["S2"]
     assert set(s2) == {"initial", "tuned", "loss_change"} and rep["rollouts"] == 3 * 2
-    assert rep["margins"]["tuned"]["m_1"] > 0
     tables = read_gains_file(out / "gains.toml", 2)
     assert set(tables) == {"proposed", "joints"}
     np.testing.assert_allclose(np.asarray(tables["proposed"].K_s), rep["tuned_gains"]["K_s"])
+    # the reported margins are those of the written gains (eqs. 15-17, computed here with numpy)
+    g = tables["proposed"]
+    M_hat = np.asarray(build(U.load_model_file(MODEL), "S2", "proposed", None, 0.2, jnp.float64).nominal.M_hat)
+    Minv = np.linalg.inv(M_hat)
+    D = np.diag(np.asarray(g.K_d) * np.asarray(g.K_w))
+    want = {"m_1": np.min(g.K_s), "m_2": np.linalg.eigvalsh(0.5 * (D @ Minv + (D @ Minv).T)).min(),
+            "m_3": 2 * float(g.beta) * np.min(1.0 / np.asarray(g.K_theta_inv))}
+    for k, v in want.items():
+        assert rep["margins"]["tuned"][k] == pytest.approx(float(v), rel=1e-9), k
     assert (out / "loss.png").stat().st_size > 5000 and (out / "margins.png").stat().st_size > 5000
     # baselines: same loss, 2 x the gradient's 6 rollouts, counted the same way
     with open(out / "baselines.csv") as f:
@@ -226,8 +234,9 @@ def test_cli_tune_writes_readable_outputs(capsys, tmp_path):
     for method in ("random", "cmaes"):
         rows_m = [r for r in base if r["method"] == method]
         assert rows_m and int(rows_m[-1]["rollouts"]) <= 12
-        best = [float(r["best_loss"]) for r in rows_m]
-        assert best == sorted(best, reverse=True)                     # best-so-far never rises
+        assert rep["baselines"][method]["final_best_loss"] == pytest.approx(float(rows_m[-1]["best_loss"]))
+    # the gradient run's best is the lowest loss of its history
+    assert rep["baselines"]["gradient"]["final_best_loss"] == pytest.approx(min(float(r["loss"]) for r in rows))
     assert rep["baselines"]["random"]["rollouts"] <= 12 and (out / "baselines.png").exists()
     # another command reads the tuned gains
     rc, _, err = run_cli(capsys, "simulate", "--model", MODEL, "--gains", str(out / "gains.toml"), "--duration", "0.05",
@@ -245,7 +254,9 @@ def test_cli_pareto_front(capsys, tmp_path):
     with open(out / "pareto.csv") as f:
         rows = list(csv.DictReader(f))
     assert [r["point"] for r in rows] == ["initial", "lambda=0.250", "lambda=0.750", "paper"]
-    assert all(float(r["J8"]) > 0 and float(r["tracking"]) > 0 for r in rows)
+    # without --gains the starting gains are the paper's: two lanes of the held-out program, one result
+    for k in ("tracking", "J8", "diverged"):
+        assert float(rows[0][k]) == pytest.approx(float(rows[-1][k]), rel=1e-12), k
     assert (out / "pareto.png").stat().st_size > 5000
 
 
