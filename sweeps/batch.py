@@ -149,7 +149,6 @@ def evaluate(mission, gain_table, columns, seeds: int, chunk: int, spec=None, se
              start: int = 0):
     """Yield (first_row_index, rows) per chunk from row `start` on; rows is a list of dicts
     (swept columns, then `stat_columns`)."""
-    import jax
     from .devices import batch_mesh, fetch, replicate
     table = np.asarray(gain_table, np.float64)
     N = table.shape[0]

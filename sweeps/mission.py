@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from .cli import UsageError, resolve_model
+from .cli import UsageError
 from .gains import controller_module, paper_gains, read_gains_file
 
 CONTROLLERS = ("pid", "smc", "robust", "proposed")

@@ -25,7 +25,7 @@ import numpy as np
 
 from .cli import UsageError, resolve_model
 from .mission import CONTROLLERS, SCENARIOS, build
-from .output import out_dir, write_json, write_manifest
+from .output import out_dir, write_manifest
 
 J_NAMES = [f"J{i}" for i in range(1, 9)]
 
@@ -270,9 +270,7 @@ def _best(rows, j, diverged=None):
 
 
 def run(args) -> int:
-    import jax
     import jax.numpy as jnp
-    from uvms_jax import metrics
     say = (lambda *a: None) if args.quiet else print
     scen = _names(args.scenarios, SCENARIOS, "--scenarios")
     ctrls = _names(args.controllers, CONTROLLERS, "--controllers")

@@ -40,13 +40,7 @@ B = 5
 CHUNK = 250
 _rollout = jax.jit(integrators.rollout, static_argnames=("steps", "method", "substeps", "record"))
 
-PRESETS = []
-for _name in U.PRESETS:
-    try:
-        U.load_preset(_name)
-        PRESETS.append(_name)
-    except Exception:       # a preset whose data file is not shipped yet
-        pass
+PRESETS = list(U.PRESETS)          # every shipped preset: one that does not load fails here
 
 
 def random_batch(rng, n):

@@ -45,15 +45,7 @@ B = 5                      # random states per check
 CHUNK = 250                # steps per compiled rollout call (dt is traced: one compile for all)
 
 
-def _loads(name):
-    try:
-        U.load_preset(name)
-        return True
-    except Exception:      # a preset whose data file is not shipped yet
-        return False
-
-
-PRESETS = [p for p in U.PRESETS if _loads(p)]
+PRESETS = list(U.PRESETS)          # every shipped preset: one that does not load fails here
 
 _rollout = jax.jit(integrators.rollout, static_argnames=("steps", "method", "substeps", "record"))
 

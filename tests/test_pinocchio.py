@@ -6,7 +6,6 @@ states. Pinocchio's free-flyer configuration is [x, y, z, qx, qy, qz, qw] (scala
 and its velocity [v_local, ω_local] equals our ν (body frame, linear first); the world
 is our NED frame, so gravity is [0, 0, +g].
 """
-from importlib import resources
 
 import numpy as np
 import pytest
@@ -15,14 +14,14 @@ import uvms_jax as u
 from uvms_jax.io import PRESETS
 from uvms_jax.urdf import export_urdf
 
-pin = pytest.importorskip("pinocchio")
+import pinocchio as pin             # in the [test] extra: a missing install fails, not skips
 
 N_STATES = 20
 # float64 round-off through a 13-body recursion on bodies of 5 t next to links of 20 kg:
 # differences are ~1e-14 relative; 1e-9 leaves room without hiding a convention error
 # (those show up at 1e-3 or worse).
 REL_TOL = 1e-9
-AVAILABLE = [p for p in PRESETS if resources.files("uvms_jax.presets").joinpath(f"{p}.toml").is_file()]
+AVAILABLE = list(PRESETS)          # every shipped preset: a missing data file fails, not skips
 
 
 def _rel(a, b):

@@ -2,7 +2,6 @@
 loads our files and matches the dry dynamics, hand-written URDFs with fixed joints agree
 with Pinocchio, hydrodynamics side files, --out rules, one-line errors on bad input."""
 import xml.etree.ElementTree as ET
-from importlib import resources
 
 import jax
 import numpy as np
@@ -13,7 +12,7 @@ from sweeps.cli import main
 from uvms_jax.io import DEFAULT_PRESET, PRESETS, ModelError
 from uvms_jax.urdf import export_urdf, load_urdf, rot_to_rpy
 
-AVAILABLE = [p for p in PRESETS if resources.files("uvms_jax.presets").joinpath(f"{p}.toml").is_file()]
+AVAILABLE = list(PRESETS)          # every shipped preset: a missing data file fails, not skips
 ROUND_TRIP_TOL = 1e-12   # floats are printed with repr; only rpy <-> matrix costs ~1e-16
 PIN_TOL = 1e-9
 
@@ -54,7 +53,7 @@ def _pinocchio_worst(model, path, n_states=20, seed=1234):
     """Worst relative difference of our CRBA M, RNEA bias h and ABA on `u.dry(model)` against
     Pinocchio on the URDF at `path` (free-flyer root, gravity [0, 0, +g] in NED), over random
     states; conventions as in tests/test_pinocchio.py."""
-    pin = pytest.importorskip("pinocchio")
+    import pinocchio as pin             # in the [test] extra: a missing install fails, not skips
     pm = pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
     pm.gravity.linear = np.array([0.0, 0.0, float(model.gravity)])
     pd = pm.createData()
@@ -177,7 +176,7 @@ def _fk_ours(model, q):
 
 @pytest.mark.parametrize("preset", AVAILABLE)
 def test_export_loads_in_pinocchio(preset, tmp_path):
-    pin = pytest.importorskip("pinocchio")
+    import pinocchio as pin             # in the [test] extra: a missing install fails, not skips
     model = u.load_preset(preset)
     path = tmp_path / "m.urdf"
     export_urdf(model, path)
@@ -237,7 +236,7 @@ def _toy_body():
 
 
 def test_fixed_joints_merged_match_pinocchio(tmp_path):
-    pin = pytest.importorskip("pinocchio")
+    import pinocchio as pin             # in the [test] extra: a missing install fails, not skips
     path = tmp_path / "toy.urdf"
     path.write_text(_robot(_toy_body()))
     model = load_urdf(path)
