@@ -188,7 +188,8 @@ def test_vmap_and_trailing_batch_equal_loop(model):
     states = random_states(rng, model.n_joints, 4)
     tau = jnp.asarray(rng.normal(size=(4, model.nv)) * 100.0)
     cur = U.Current(velocity=jnp.asarray(rng.normal(size=(4, 3)) * 0.5),
-                    acceleration=jnp.asarray(rng.normal(size=(4, 3)) * 0.1))
+                    acceleration=jnp.asarray(rng.normal(size=(4, 3)) * 0.1),
+                    flow_forces=jnp.asarray([1.0, 0.0, 1.0, 0.0]))         # both current models
     loop = [_step(model, s, tau[j], 0.01, jax.tree_util.tree_map(lambda x: x[j], cur), method="rk4")
             for j, s in enumerate(states)]
 

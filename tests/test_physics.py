@@ -374,7 +374,8 @@ def test_whole_body_dissipation(model):
 
 def random_current(rng, batch=B):
     return U.Current(velocity=jnp.asarray(rng.normal(size=(3, batch)) * 0.5),
-                     acceleration=jnp.asarray(rng.normal(size=(3, batch)) * 0.1))
+                     acceleration=jnp.asarray(rng.normal(size=(3, batch)) * 0.1),
+                     flow_forces=jnp.asarray((np.arange(batch) % 2 == 0).astype(float)))   # both models
 
 
 def test_forward_dynamics_inverts_mass_matrix(model):
