@@ -149,11 +149,12 @@ def value_cells(values, i):
 
 def disturbance_spec(path, command):
     """The DisturbanceSpec of an uncertainty file's disturbance quantities, for commands
-    that sample disturbances only (a model quantity in the file is a UsageError)."""
+    that sample disturbances only (a model quantity in the file is a UsageError); path
+    None: the default spec's disturbance spreads."""
     from uvms_jax import scenarios
     unc, _ = read_spec(path)
     model = [k for k in unc if k in MODEL_KEYS]
-    if model:
+    if path is not None and model:
         raise UsageError(f"{path}: {command} samples disturbances only; {model[0]} is for uvms montecarlo")
     return scenarios.DisturbanceSpec(**{k: unc[k][1]["value"] for k in DIST_KEYS if k in unc})
 

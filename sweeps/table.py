@@ -242,7 +242,8 @@ def _cause(job, s, j, ours_best, paper_best, ours):
         k_o, k_p = (loop_gains(job.missions[(s, c)])[0][:3].min() for c in (o, p))
         return (f"J7: {gap}; the peak position error; the softest position axis of {o} has "
                 f"k = {k_o:.3g}, of {p} k = {k_p:.3g} (linearised loops).")
-    M = np.diag(np.asarray(ik_free_mass(job, s), float))
+    from uvms_jax.types import vehicle_mass_matrix
+    M = np.diag(np.asarray(vehicle_mass_matrix(job.missions[(s, o)].model), float))   # the plant: M_RB + M_A
     parts = []
     for c in (o, p):
         k, d = loop_gains(job.missions[(s, c)])
@@ -250,12 +251,6 @@ def _cause(job, s, j, ours_best, paper_best, ours):
         parts.append(f"{c} k = {k[j]:.3g}, c = {d[j]:.3g} (ω_n = {wn:.2g} rad/s, ζ = {d[j] / (2 * np.sqrt(k[j] * M[j])):.2g})")
     task = "tip; the vehicle's " if job.missions[(s, o)].scenario.kind == "tip" and j < 3 else ""
     return f"J{j + 1}: {gap}; {task}{AXES[j]} loop on this model (M_ii = {M[j]:.3g}): " + "; ".join(parts) + "."
-
-
-def ik_free_mass(job, s):
-    """The vehicle's true mass matrix M_RB + M_A (6, 6), the plant the loops act on."""
-    from uvms_jax.types import vehicle_mass_matrix
-    return vehicle_mass_matrix(job.missions[(s, CONTROLLERS[0])].model)
 
 
 def _best(rows, j, diverged=None):

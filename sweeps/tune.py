@@ -196,18 +196,6 @@ def gain_options(raw: dict, where) -> dict:
     return out
 
 
-def disturbance_spec(path):
-    """The tuning seeds' DisturbanceSpec: montecarlo's default disturbance spreads, or the
-    disturbance quantities of an uncertainty file (model quantities are montecarlo's)."""
-    from uvms_jax import scenarios
-    from .montecarlo import DIST_KEYS, MODEL_KEYS, read_spec
-    unc, _ = read_spec(path)
-    model = [k for k in unc if k in MODEL_KEYS]
-    if path is not None and model:
-        raise UsageError(f"{path}: tune samples disturbances only; {model[0]} is for uvms montecarlo")
-    return scenarios.DisturbanceSpec(**{k: unc[k][1]["value"] for k in DIST_KEYS if k in unc})
-
-
 # --- the run ----------------------------------------------------------------------------
 
 def run(args) -> int:
@@ -219,6 +207,7 @@ def run(args) -> int:
     from .batch import draws
     from .gains import write_gains_file
     from .mission import build
+    from .montecarlo import disturbance_spec
 
     say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
     t_all = time.perf_counter()
@@ -226,7 +215,7 @@ def run(args) -> int:
     base = resolve_model(args)
     missions = [build(base, s, cfg["controller"], cfg["gains"], cfg["duration"], dtype, cfg["current_model"])
                 for s in cfg["scenarios"]]
-    spec = disturbance_spec(cfg["uncertainty"])
+    spec = disturbance_spec(cfg["uncertainty"], "uvms tune")
     out = out_dir(args, f"runs/tune-{'-'.join(cfg['scenarios'])}-{cfg['controller']}")
     try:
         space = GainSpace.make(missions[0].gains.vehicle, cfg["gain_options"], cfg["free"],
