@@ -16,8 +16,9 @@ programs are cached per mission structure, chunk and seed count within the proce
 
 Statistics per gain set are over the NON-diverged seeds (NaN when all diverged):
 J{i}_mean/std/worst (worst = max), loss = J1 + ... + J6 likewise, `diverged` = count of
-diverged seeds, and for the proposed controller margin_1..3, r_star of stability.margins
-with the mission's nominal M̂.
+diverged seeds, `settled` = count of settled seeds (`uvms_jax.health`), sat_<actuator>_mean
+= the mean fraction of the mission each actuator was saturated, and for the proposed
+controller margin_1..3, r_star of stability.margins with the mission's nominal M̂.
 """
 
 from __future__ import annotations
@@ -27,16 +28,17 @@ import re
 
 import numpy as np
 
-J_NAMES = [f"J{i}" for i in range(1, 9)]
-MARGINS = ["margin_1", "margin_2", "margin_3", "r_star"]
+from .columns import J_NAMES, MARGINS
 TRACES = {"count": 0}          # incremented each time the batch program is traced (tests)
 _PROGRAMS: dict = {}
 _COL = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)(?:\[(\d+)\])?$")
 
 
-def stat_columns(controller: str) -> list:
+def stat_columns(controller: str, actuators=()) -> list:
+    """The statistics columns of a gain set's row; `actuators`: `health.actuator_names(model)`."""
     cols = [f"{j}_mean" for j in J_NAMES] + [f"{j}_std" for j in J_NAMES] + [f"{j}_worst" for j in J_NAMES]
-    cols += ["loss_mean", "loss_std", "loss_worst", "diverged"]
+    cols += ["loss_mean", "loss_std", "loss_worst", "diverged", "settled"]
+    cols += [f"sat_{a}_mean" for a in actuators]
     if controller == "proposed":
         cols += MARGINS
     return cols
@@ -104,14 +106,14 @@ def program(mission, chunk, n_seeds, has_spec=False):
             g = common.Combined(vehicle=v, joints=joints)
             J, carry, _ = simulate(model, controller, g, nominal, scn, dist, record=False, q0=q0,
                                    planner=planner, planner_params=planner_params)
-            return J, carry.diverged
-        J, div = jax.vmap(jax.vmap(run_one, in_axes=(None, 0)), in_axes=(0, None))(vehicle, dists)
+            return J, carry.diverged, carry.health
+        J, div, h = jax.vmap(jax.vmap(run_one, in_axes=(None, 0)), in_axes=(0, None))(vehicle, dists)
         if proposed:
             mg = jax.vmap(lambda v: stability.margins(v, nominal.M_hat))(vehicle)
             marg = jax.numpy.stack([mg.m_1, mg.m_2, mg.m_3, mg.r_star], axis=1)
         else:
             marg = jax.numpy.zeros((J.shape[0], 0), J.dtype)
-        return J, div, marg
+        return J, div, marg, h
 
     prog = jax.jit(fn)
     _PROGRAMS[key] = prog
@@ -125,8 +127,9 @@ def draws(mission, seeds: int, seed0: int = 0, spec=None):
     return jax.vmap(lambda k: scenarios.draw(mission.scenario, k, spec))(keys)
 
 
-def stats(J: np.ndarray, div: np.ndarray) -> dict:
-    """Per-gain-set statistics of J (B, S, 8), div (B, S) over the non-diverged seeds."""
+def stats(J: np.ndarray, div: np.ndarray, h=None, steps=1, actuators=()) -> dict:
+    """Per-gain-set statistics of J (B, S, 8), div (B, S) over the non-diverged seeds; with
+    the health accumulators h (B, S, n_act + 2) also `settled` and sat_<actuator>_mean."""
     J = np.asarray(J, np.float64)
     ok = ~np.asarray(div, bool)
     vals = np.concatenate([J, J[..., :6].sum(-1, keepdims=True)], axis=-1)      # (B, S, 9)
@@ -142,13 +145,25 @@ def stats(J: np.ndarray, div: np.ndarray) -> dict:
     for i, j in enumerate(J_NAMES + ["loss"]):
         out[f"{j}_mean"], out[f"{j}_std"], out[f"{j}_worst"] = mean[:, i], std[:, i], worst[:, i]
     out["diverged"] = (~ok).sum(1)
+    if h is not None:
+        from uvms_jax import health
+        h = np.moveaxis(np.asarray(h, np.float64), -1, 0)                    # (n_act + 2, B, S)
+        out["settled"] = health.settled(h, ~ok).sum(1)
+        sat = health.saturation_fraction(h, steps)                         # (n_act, B, S)
+        with np.errstate(invalid="ignore"):
+            sat_mean = np.where(ok, sat, 0.0).sum(-1) / np.where(n[:, 0] > 0, n[:, 0], np.nan)
+        for a, v in zip(actuators, sat_mean):
+            out[f"sat_{a}_mean"] = v
     return out
 
 
 def evaluate(mission, gain_table, columns, seeds: int, chunk: int, spec=None, seed0: int = 0,
-             start: int = 0):
+             start: int = 0, on_compile=None):
     """Yield (first_row_index, rows) per chunk from row `start` on; rows is a list of dicts
-    (swept columns, then `stat_columns`)."""
+    (swept columns, then `stat_columns`). The program is compiled (or loaded from the
+    cache) before the first chunk: `on_compile(None)` is called before, `on_compile(seconds)`
+    after, so progress can tell compiling from running."""
+    import time
     from .devices import batch_mesh, fetch, replicate
     table = np.asarray(gain_table, np.float64)
     N = table.shape[0]
@@ -156,22 +171,31 @@ def evaluate(mission, gain_table, columns, seeds: int, chunk: int, spec=None, se
     prog = program(mission, chunk, seeds, spec is not None)
     rep = replicate((mission.gains.joints, draws(mission, seeds, seed0, spec), mission.scenario,
                      mission.model, mission.nominal, mission.q0, mission.planner_params), mesh)
-    cols = stat_columns(mission.controller_name)
+    from uvms_jax import health
+    actuators = health.actuator_names(mission.model)
+    cols = stat_columns(mission.controller_name, actuators)
+    steps = int(mission.scenario.steps)
+    exe = None
     for lo in range(start, N, chunk):
         rows = table[lo:lo + chunk]
         b = rows.shape[0]
         if b < chunk:
             rows = np.concatenate([rows, np.repeat(rows[-1:], chunk - b, axis=0)])
         vehicle = shard_leading(gains_chunk(mission.gains.vehicle, rows, columns), mesh)
-        J, div, marg = fetch(prog(vehicle, *rep))
-        st = stats(J[:b], div[:b])
+        if exe is None:
+            on_compile and on_compile(None)
+            t0 = time.perf_counter()
+            exe = prog.lower(vehicle, *rep).compile()
+            on_compile and on_compile(time.perf_counter() - t0)
+        J, div, marg, h = fetch(exe(vehicle, *rep))
+        st = stats(J[:b], div[:b], h[:b], steps, actuators)
         marg = np.asarray(marg[:b], np.float64)
         out = []
         for r in range(b):
             row = {c: float(table[lo + r, j]) for j, c in enumerate(columns)}
             for c in cols:
                 if c in st:
-                    row[c] = int(st[c][r]) if c == "diverged" else float(st[c][r])
+                    row[c] = int(st[c][r]) if c in ("diverged", "settled") else float(st[c][r])
                 else:
                     row[c] = float(marg[r, MARGINS.index(c)])
             out.append(row)

@@ -17,6 +17,7 @@ cores on a CPU; baseline and aba: 1 core).
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import os
 import statistics
@@ -38,16 +39,22 @@ CL_SPREAD = {"current_scale": 0.2, "current_phase": 0.5}   # closed-loop seeds: 
 def add_parser(sub):
     """The `uvms bench` subparser (its defaults stated in --help)."""
     b = sub.add_parser("bench", help="plant steps per second vs batch size; writes bench.json",
-                       description="Open-loop plant throughput (one step = one control period of 0.01 s "
-                                   "with all its sub-steps) after compilation, median of --repeats runs, "
-                                   "compile time reported separately, against a per-step NumPy loop of the "
-                                   "same model with Pinocchio for the rigid-body terms (same integrator "
-                                   "and sub-steps, single-threaded, same process) and against "
-                                   "pinocchio.aba on the dry model (a bound on any Pinocchio loop). "
-                                   "Ratios in total and per core.")
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       description=f"Open-loop plant throughput (one step = one control period of {DT} s with\n"
+                                   "all its sub-steps) after compilation, median of --repeats runs, compile\n"
+                                   "time reported separately, against a per-step NumPy loop of the same model\n"
+                                   "with Pinocchio for the rigid-body terms (same integrator and sub-steps,\n"
+                                   "single-threaded, same process) and against pinocchio.aba on the dry model\n"
+                                   "(a bound on any Pinocchio loop). Ratios in total and per core. Writes\n"
+                                   "bench.json to --out (default runs/bench).",
+                       epilog="Example (a quick run: batches 1 and 64, float32, no baseline):\n"
+                              "  uvms bench --batches 1,64 --dtypes float32 --steps 20 --repeats 1 "
+                              "--baseline-steps 0 --aba-evals 0 --out runs/example-bench\n\n"
+                              "Model files: docs/formats.md")
     b.add_argument("--batches", default="1,64,1024,8192",
                    help="comma-separated batch sizes (default 1,64,1024,8192; '' skips the plant rows)")
-    b.add_argument("--dtypes", default="float32,float64", help="comma-separated: float32, float64 (default both)")
+    b.add_argument("--dtypes", default="float32,float64",
+                   help="comma-separated: float32, float64 (default float32,float64)")
     b.add_argument("--steps", type=int, default=200, help="control periods per timed run (default 200)")
     b.add_argument("--repeats", type=int, default=5, help="timed runs per point, the median reported (default 5)")
     b.add_argument("--integrator", default=DEFAULT_METHOD, choices=METHODS,
@@ -62,7 +69,8 @@ def add_parser(sub):
                    help="pinocchio.aba calls per timed loop, median of 3 (default 20000; 0 skips it)")
     current_model_flag(b)
     b.add_argument("--closed-loop", action="store_true",
-                   help="also time closed-loop S2 missions (proposed) through the sweep engine vs one by one")
+                   help="also time closed-loop S2 missions (proposed) through the sweep engine vs one by one "
+                        "(default off)")
     b.add_argument("--cl-sets", type=int, default=1000, help="closed loop: gain sets (default 1000)")
     b.add_argument("--cl-seeds", type=int, default=4,
                    help="closed loop: seeds per set, each a different draw of the current (amplitude "

@@ -12,6 +12,8 @@
 Compiled programs are kept on disk (~/.cache/uvms-jax, or $XDG_CACHE_HOME/uvms-jax, or
 $JAX_COMPILATION_CACHE_DIR), so a second run of a command skips compilation; --no-cache
 or UVMS_NO_CACHE=1 turns that off. Input errors exit with status 2 and one line on standard error, never a traceback.
+The input files (model, URDF, gains, sweep design, uncertainty, tune config) are described in
+docs/formats.md, with an example each; runnable examples are in docs/examples/.
 """
 
 from __future__ import annotations
@@ -26,8 +28,7 @@ DEFAULT_METHOD = "rk2"
 DEFAULT_SUBSTEPS = 1
 
 
-class UsageError(Exception):
-    """Bad input from the user: reported as one line, exit status 2."""
+from .errors import UsageError  # noqa: F401  (re-exported: the commands' one error type)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -44,9 +45,11 @@ def _common(p: argparse.ArgumentParser, model=True):
         g.add_argument("--preset", default=None,
                        help="built-in model: phoenix_smart3s (default), romeo_maris, bluerov2_heavy_alpha5")
         g.add_argument("--model", default=None, metavar="FILE",
-                       help="a model file instead of a preset: TOML (preset format) or URDF (.urdf)")
+                       help="a model file instead of a preset: TOML in the preset format "
+                            "(docs/formats.md#model), or a URDF ending in .urdf (docs/formats.md#urdf)")
         g.add_argument("--hydro", default=None, metavar="FILE",
-                       help="TOML side file of hydrodynamic parameters for --model FILE.urdf")
+                       help="TOML side file of hydrodynamic parameters for --model FILE.urdf "
+                            "(docs/formats.md#hydro)")
     p.add_argument("--x64", action="store_true", help="run in float64 (validation path; default float32)")
     p.add_argument("--out", default=None, metavar="DIR", help="output directory")
     p.add_argument("--quiet", action="store_true", help="print only errors")
@@ -71,7 +74,7 @@ def _mission_flags(p: argparse.ArgumentParser, controller_help="proposed (defaul
     p.add_argument("--controller", default="proposed", help=controller_help)
     p.add_argument("--gains", default=None, metavar="FILE",
                    help="gains TOML: tables [proposed] [pid] [smc] [robust] [joints]; "
-                        "missing gains keep the paper's values")
+                        "missing gains keep the paper's values (docs/formats.md#gains)")
     p.add_argument("--duration", type=float, default=None, help="mission length [s] (default: the scenario's 50 s)")
     current_model_flag(p)
 
@@ -82,30 +85,43 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
 
     s = sub.add_parser("simulate", help="one closed-loop mission: metrics.json, trajectory.npz, figures",
-                       description="Run one of the paper's scenarios (S1 dynamic positioning, S2 "
-                                   "trajectory tracking with currents, S3 end-effector tracking with "
-                                   "currents) with one vehicle controller (+ the joint PID) and write "
-                                   "J1..J8 (metrics.json), the recorded trajectory and figures like the "
-                                   "paper's Figs. 4-7. Gains default to the paper's.")
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       description="Run one of the paper's scenarios (S1 dynamic positioning, S2 trajectory\n"
+                                   "tracking with currents, S3 end-effector tracking with currents) with one\n"
+                                   "vehicle controller (+ the joint PID) and write J1..J8 (metrics.json), the\n"
+                                   "recorded trajectory and figures like the paper's Figs. 4-7 to --out (default\n"
+                                   "runs/simulate-SCENARIO-CONTROLLER). Gains default to the paper's.",
+                       epilog="Example (S1, 2 s, the default preset; then with a gains file):\n"
+                              "  uvms simulate --scenario S1 --duration 2 --out runs/example-simulate\n"
+                              "  uvms simulate --scenario S1 --duration 2 --gains docs/examples/gains.toml "
+                              "--out runs/example-gains\n\n"
+                              "Input files (model, gains, disturbance spreads): docs/formats.md")
     _common(s)
     _mission_flags(s)
     s.add_argument("--uncertainty", default=None, metavar="FILE",
                    help="disturbance spreads TOML ([uncertainty.NAME] value = x, the disturbance quantities "
-                        "of uvms montecarlo, as uvms tune reads them); without it the paper's deterministic "
-                        "disturbances")
+                        "of uvms montecarlo, as uvms tune reads them: docs/formats.md#disturbances); without "
+                        "it the paper's deterministic disturbances")
     s.add_argument("--seed", type=int, default=None,
                    help="disturbance seed of the --uncertainty draw (default 0; needs --uncertainty): "
                         "jax.random.PRNGKey(seed), as uvms sweep draws its disturbance seed s")
 
     t = sub.add_parser("table", help="the paper's Table 1: 4 controllers x S1-S3; table1.csv, table1.md",
-                       description="Run every controller on every scenario with the paper's gains (or "
-                                   "--gains FILE), beside the paper's Table 1, and report for each column "
-                                   "whether our best controller is the paper's. β, which the paper does "
-                                   "not give, is chosen by a small sweep on S1 and S2 (--beta-grid).")
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       description="Run every controller on every scenario with the paper's gains (or --gains\n"
+                                   "FILE), beside the paper's Table 1, and report for each column whether our\n"
+                                   "best controller is the paper's. β, which the paper does not give, is chosen\n"
+                                   "by a small sweep on S1 and S2 (--beta-grid). Writes table1.csv and table1.md\n"
+                                   "to --out (default runs/table).",
+                       epilog="Example (one scenario, two controllers, 2 s missions, β fixed):\n"
+                              "  uvms table --scenarios S1 --controllers pid,proposed --duration 2 --beta 0 "
+                              "--out runs/example-table\n\n"
+                              "Input files (model, gains): docs/formats.md")
     _common(t)
     t.add_argument("--scenarios", default="S1,S2,S3", help="comma-separated (default S1,S2,S3)")
     t.add_argument("--controllers", default="pid,smc,robust,proposed", help="comma-separated (default all four)")
-    t.add_argument("--gains", default=None, metavar="FILE", help="gains TOML (missing gains: the paper's)")
+    t.add_argument("--gains", default=None, metavar="FILE",
+                   help="gains TOML (missing gains: the paper's; docs/formats.md#gains)")
     t.add_argument("--duration", type=float, default=None, help="mission length [s] (default 50)")
     t.add_argument("--beta-grid", default="0,0.001,0.01,0.1",
                    help="β values to choose from on perturbed draws of S1 and S2 (default 0,0.001,0.01,0.1; "
@@ -117,11 +133,17 @@ def build_parser() -> argparse.ArgumentParser:
     _common(add_bench(sub))
 
     w = sub.add_parser("sweep", help="gain sets x seeds from a design TOML: results.csv, manifest.json, heat map",
-                       description="Evaluate every gain set of a design (grid, random or Latin hypercube "
-                                   "over the controller's gains) on N seeds of the scenario's disturbances "
-                                   "in one compiled, sharded program, chunk by chunk. results.csv is "
-                                   "appended and flushed per chunk; rerunning the same command resumes.")
-    w.add_argument("design", metavar="DESIGN.toml", help="sweep design (see design.md 'Contracts')")
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       description="Evaluate every gain set of a design (grid, random or Latin hypercube over\n"
+                                   "the controller's gains) on N seeds of the scenario's disturbances in one\n"
+                                   "compiled, sharded program, chunk by chunk, into --out DIR (required).\n"
+                                   "results.csv is appended and flushed per chunk; rerunning the same command\n"
+                                   "resumes.",
+                       epilog="Example (4 gain sets x 2 seeds, 2 s missions):\n"
+                              "  uvms sweep docs/examples/sweep_small.toml --duration 2 --out runs/example-sweep\n\n"
+                              "Design format: docs/formats.md#design")
+    w.add_argument("design", metavar="DESIGN.toml",
+                   help="sweep design TOML (docs/formats.md#design; an example: docs/examples/sweep_small.toml)")
     _common(w)
     w.add_argument("--chunk", type=int, default=None, help="gain sets per compiled batch (default 256)")
     w.add_argument("--seeds", type=int, default=None, help="seeds per gain set (default: the design's)")
@@ -136,19 +158,26 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--process-id", type=int, default=None, help="with --distributed")
 
     mc = sub.add_parser("montecarlo", help="one gain set under sampled uncertainty: samples.csv, summary.json",
-                        description="Stress the controllers' gains (the paper's, or --gains FILE) under "
-                                    "sampled model errors (mass, added mass, damping, COM/COB, an "
-                                    "end-effector payload) and disturbances (current amplitude and phase, "
-                                    "Gauss-Markov current, sensor noise, initial pose), every controller "
-                                    "on the same draws. --uncertainty FILE names a distribution per "
-                                    "quantity (see sweeps/montecarlo.py); without it a documented default.")
+                        formatter_class=argparse.RawDescriptionHelpFormatter,
+                        description="Stress the controllers' gains (the paper's, or --gains FILE) under sampled\n"
+                                    "model errors (mass, added mass, damping, COM/COB, an end-effector payload)\n"
+                                    "and disturbances (current amplitude and phase, Gauss-Markov current, sensor\n"
+                                    "noise, initial pose), every controller on the same draws. --uncertainty FILE\n"
+                                    "names a distribution per quantity (docs/formats.md#uncertainty); without it\n"
+                                    "the default spec listed there. Writes samples.csv, summary.json and\n"
+                                    "boxplots.png to --out (default runs/montecarlo).",
+                        epilog="Example (8 samples on S1, 2 s missions):\n"
+                               "  uvms montecarlo --uncertainty docs/examples/uncertainty.toml --scenario S1 "
+                               "--duration 2 --out runs/example-mc\n\n"
+                               "Input files (model, gains, uncertainty): docs/formats.md")
     _common(mc)
     _mission_flags(mc, controller_help="synonym of --controllers")
     mc.set_defaults(controller=None)           # --controller / --controllers: see controllers_of
     mc.add_argument("--controllers", default=None,
                     help="comma-separated controllers on the same draws (default proposed; "
                          "--controller is a synonym)")
-    mc.add_argument("--uncertainty", default=None, metavar="FILE", help="uncertainty spec TOML")
+    mc.add_argument("--uncertainty", default=None, metavar="FILE",
+                    help="uncertainty spec TOML (docs/formats.md#uncertainty; default: the spec listed there)")
     mc.add_argument("--samples", type=int, default=None, help="number of samples (default: the spec's, or 64)")
     mc.add_argument("--seed", type=int, default=None, help="seed of the draws (default: the spec's, or 0)")
     mc.add_argument("--chunk", type=int, default=64, help="samples per compiled batch and per flush (default 64)")
@@ -158,12 +187,18 @@ def build_parser() -> argparse.ArgumentParser:
 
     e = sub.add_parser("export-urdf", help="write the model as URDF (with hydrodynamic parameters)",
                        conflict_handler="resolve",      # its own --out help below
-                       description="Write a URDF of the model that round-trips through `--model FILE.urdf` "
-                                   "bit for bit (numbers at float64, shortest exact decimals) and loads in "
-                                   "rigid-body tools (Pinocchio, ROS). Hydrodynamic parameters go in "
-                                   "<uvms:...> extension elements that other parsers ignore. --out DIR "
-                                   "writes DIR/<model>.urdf (DIR is created, as for every command); an "
-                                   "--out ending in .urdf is the file itself.")
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       description="Write a URDF of the model that round-trips through `--model FILE.urdf` bit\n"
+                                   "for bit (numbers at float64, shortest exact decimals) and loads in rigid-body\n"
+                                   "tools (Pinocchio, ROS). Hydrodynamic parameters go in <uvms:...> extension\n"
+                                   "elements that other parsers ignore (docs/formats.md#urdf). --out DIR writes\n"
+                                   "DIR/<model>.urdf (DIR is created, as for every command); an --out ending in\n"
+                                   ".urdf is the file itself.",
+                       epilog="Example (a preset as URDF, then a mission on it):\n"
+                              "  uvms export-urdf --preset bluerov2_heavy_alpha5 --out runs/urdf\n"
+                              "  uvms simulate --model runs/urdf/bluerov2_heavy_alpha5.urdf --scenario S1 "
+                              "--duration 2 --out runs/example-urdf\n\n"
+                              "URDF format: docs/formats.md#urdf")
     _common(e)
     e.add_argument("--out", default=None, metavar="DIR|FILE.urdf",
                    help="output directory (created): writes DIR/<model>.urdf; a path ending in .urdf "
@@ -171,10 +206,12 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--no-hydro", action="store_true", help="omit the hydrodynamic extension elements")
 
     c = sub.add_parser("cache", help="the persistent compilation cache: info | clear",
-                       description="Compiled programs are kept on disk so that a second run skips "
-                                   "compilation. Directory: $JAX_COMPILATION_CACHE_DIR if set, else "
-                                   "$XDG_CACHE_HOME/uvms-jax (default ~/.cache/uvms-jax). 'info' prints "
-                                   "the directory, entry count and size; 'clear' deletes the entries.")
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       description="Compiled programs are kept on disk so that a second run skips compilation.\n"
+                                   "Directory: $JAX_COMPILATION_CACHE_DIR if set, else $XDG_CACHE_HOME/uvms-jax\n"
+                                   "(default ~/.cache/uvms-jax). 'info' prints the directory, entry count and\n"
+                                   "size; 'clear' deletes the entries.",
+                       epilog="Example:\n  uvms cache info")
     c.add_argument("action", choices=("info", "clear"), help="info | clear")
     return p
 
@@ -198,6 +235,8 @@ def main(argv=None) -> int:
     from .devices import configure_host_devices
     configure_host_devices()          # before JAX starts: one host device per core
     parser = build_parser()
+    from .output import set_command
+    set_command(argv)
     try:
         args = parser.parse_args(argv)
         if args.version:

@@ -1,4 +1,4 @@
-"""Sweep designs (TOML, design.md "Contracts") -> a table of gain sets.
+"""Sweep designs (TOML, docs/formats.md#design) -> a table of gain sets.
 
     [sweep]
     scenario = "S2"

@@ -1,5 +1,5 @@
 """Gains files (TOML): one table per controller, diagonals as lists, a scalar meaning that
-scalar times identity. Canonical names (design.md "Contracts"):
+scalar times identity. Canonical names:
 
     [proposed]   K_lambda (6), K_s (6), K_theta_inv (4), beta (scalar), K_d (6), K_w (6)
     [pid]        K1 (6), K2 (6), K3 (6)
@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .cli import UsageError
+from .errors import UsageError
 
 TABLES = ("proposed", "pid", "robust", "smc", "joints")
 
@@ -93,15 +93,35 @@ def read_gains_file(path, n_joints: int) -> dict:
     return out
 
 
+def _shortest(x, dtype) -> float:
+    """x as the shortest decimal that round-trips at its own precision (float32 gains are
+    written as float32 decimals: 2000.0002, not 2000.000244140625)."""
+    if np.dtype(dtype) == np.float32:
+        return float(str(np.float32(x)))
+    return float(x)
+
+
+def as_tables(gains_by_table: dict) -> dict:
+    """{table: {gain: number or list}} of {table: Gains}, numbers at their own precision (the
+    gains file's content as data: manifests record it)."""
+    out = {}
+    for table, g in gains_by_table.items():
+        out[table] = {}
+        for f in dataclasses.fields(g):
+            a = np.asarray(getattr(g, f.name))
+            v = [_shortest(x, a.dtype) for x in a.ravel()]
+            out[table][f.name] = v[0] if a.ndim == 0 else v
+    return out
+
+
 def write_gains_file(path, gains_by_table: dict) -> None:
     """Write {table: Gains} in the same format (readable by every command)."""
     lines = []
-    for table, g in gains_by_table.items():
+    for table, body in as_tables(gains_by_table).items():
         lines.append(f"[{table}]")
-        for f in dataclasses.fields(g):
-            v = np.asarray(getattr(g, f.name), dtype=float)
-            text = repr(float(v)) if v.ndim == 0 else "[" + ", ".join(repr(float(x)) for x in v) + "]"
-            lines.append(f"{f.name} = {text}")
+        for name, v in body.items():
+            text = repr(v) if not isinstance(v, list) else "[" + ", ".join(repr(x) for x in v) + "]"
+            lines.append(f"{name} = {text}")
         lines.append("")
     tmp = Path(str(path) + ".tmp")
     tmp.write_text("\n".join(lines))

@@ -39,8 +39,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .cli import UsageError, resolve_model
-from .output import out_dir, write_json, write_manifest
+from .cli import resolve_model
+from .columns import J_NAMES
+from .errors import UsageError
+from .plots import montecarlo_boxplots as _boxplots
 
 MODEL_KEYS = ("mass_scale", "added_mass_scale", "damping_scale", "com_shift", "cob_shift", "payload")
 VECTOR_KEYS = ("com_shift", "cob_shift")       # drawn per axis: (samples, 3)
@@ -61,7 +63,6 @@ DEFAULT = {
     "init_pos": {"value": 0.1},
 }
 DEFAULT_FAILURE = {"J7": 2.0}
-J_NAMES = [f"J{i}" for i in range(1, 9)]
 
 
 def _dist(name, spec):
@@ -222,9 +223,9 @@ _PROGRAMS: dict = {}
 def program(planner):
     """The jitted Monte Carlo program: (model values (B, ...), keys (B, 2), gains of
     `mission.switch_controller()`, scenario, model, nominal, q0, planner params, disturbance
-    spec) -> (J (B, 8), diverged (B,)), the B samples vmapped. The gains are not batched, so
-    the switch picks one controller per call as a real branch; one program serves every
-    controller (one per planner structure in the process)."""
+    spec) -> (J (B, 8), diverged (B,), health (B, n_act + 2)), the B samples vmapped. The
+    gains are not batched, so the switch picks one controller per call as a real branch; one
+    program serves every controller (one per planner structure in the process)."""
     key = planner is not None
     if key in _PROGRAMS:
         return _PROGRAMS[key]
@@ -238,60 +239,59 @@ def program(planner):
         d = scenarios.draw(scn, k, spec)
         J, carry, _ = simulate(perturb(model, v), controller, gains, nominal, scn, d, q0=q0, planner=planner,
                                planner_params=planner_params)
-        return J, carry.diverged
+        return J, carry.diverged, carry.health
     _PROGRAMS[key] = jax.jit(jax.vmap(one, in_axes=(0, 0) + (None,) * 7))
     return _PROGRAMS[key]
 
 
-def run(args) -> int:
+@dataclasses.dataclass
+class Study:
+    """A Monte Carlo study as the flags and the spec define it (host-side, validated)."""
+    unc: dict                 # {quantity: (distribution, parameters)}
+    samples: int
+    seed: int
+    failure: dict             # {J name: threshold}
+    controllers: list
+
+    @staticmethod
+    def from_args(args) -> "Study":
+        from .mission import CONTROLLERS
+        unc, mc = read_spec(args.uncertainty)
+        samples = args.samples if args.samples is not None else mc.get("samples", 64)
+        if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
+            raise UsageError(f"--samples must be a positive integer, got {samples!r}")
+        failure = dict(DEFAULT_FAILURE if args.uncertainty is None else mc.get("failure", {}))
+        for k, thr in failure.items():
+            if k not in J_NAMES or isinstance(thr, bool) or not isinstance(thr, (int, float)) or not math.isfinite(thr):
+                raise UsageError(f"[montecarlo.failure].{k}: expected J1..J8 = a finite threshold")
+        if args.chunk < 1:
+            raise UsageError(f"--chunk must be >= 1, got {args.chunk}")
+        seed = args.seed if args.seed is not None else int(mc.get("seed", 0))
+        return Study(unc, samples, seed, failure, controllers_of(args, CONTROLLERS))
+
+    def resolved(self, args, model) -> dict:
+        return {"scenario": args.scenario, "controllers": self.controllers, "gains": args.gains,
+                "duration": args.duration, "samples": self.samples, "seed": self.seed, "model": model.name,
+                "x64": bool(args.x64), "current_model": args.current_model or "fossen", "failure": self.failure,
+                "uncertainty": {k: [v[0], v[1]] for k, v in self.unc.items()}}
+
+
+def _chunks(study, missions, values, spec, chunk, done, dtype):
+    """Yield (controller, lo, hi, J (b, 8), diverged (b,), health (b, n_act + 2)) per chunk of
+    samples not yet among the `done` rows, every controller in turn on the same draws."""
     import jax
     import jax.numpy as jnp
-    from uvms_jax import scenarios
     from .batch import shard_leading
     from .devices import batch_mesh, fetch, replicate
-    from .mission import CONTROLLERS, build, switch_gains
-    unc, mc = read_spec(args.uncertainty)
-    samples = args.samples if args.samples is not None else mc.get("samples", 64)
-    if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
-        raise UsageError(f"--samples must be a positive integer, got {samples!r}")
-    failure = dict(DEFAULT_FAILURE if args.uncertainty is None else mc.get("failure", {}))
-    for k, thr in failure.items():
-        if k not in J_NAMES or isinstance(thr, bool) or not isinstance(thr, (int, float)) or not math.isfinite(thr):
-            raise UsageError(f"[montecarlo.failure].{k}: expected J1..J8 = a finite threshold")
-    ctrls = controllers_of(args, CONTROLLERS)
-    seed = args.seed if args.seed is not None else int(mc.get("seed", 0))
-    if args.chunk < 1:
-        raise UsageError(f"--chunk must be >= 1, got {args.chunk}")
-    dtype = jnp.float64 if args.x64 else jnp.float32
-    base = resolve_model(args)
-    out = out_dir(args, "runs/montecarlo")
-    say = (lambda *a: None) if args.quiet else print
-
-    rng = np.random.default_rng(seed)
-    values = draw_model_values(unc, samples, rng)
-    spec = scenarios.DisturbanceSpec(**{k: unc[k][1]["value"] for k in DIST_KEYS if k in unc})
-    keys = jax.random.split(jax.random.PRNGKey(seed), samples)
-    header = ["sample", "controller"] + value_columns(values) + J_NAMES + ["loss", "diverged", "failed"]
-    resolved = {"scenario": args.scenario, "controllers": ctrls, "gains": args.gains, "duration": args.duration,
-                "samples": samples, "seed": seed, "model": base.name, "x64": bool(args.x64),
-                "current_model": args.current_model or "fossen",
-                "failure": failure, "uncertainty": {k: [v[0], v[1]] for k, v in unc.items()}}
-    csv_path, man_path = out / "samples.csv", out / "manifest.json"
-    done = _resume(csv_path, man_path, resolved, header)
-    write_manifest(out, args, {"resolved": resolved, "chunk": args.chunk, "complete": False})
-    if done == 0:
-        _append(csv_path, [",".join(header)])
-    chunk = min(args.chunk, samples)
+    from .mission import switch_gains
+    samples = study.samples
+    keys = np.asarray(jax.random.split(jax.random.PRNGKey(study.seed), samples))
     mesh = batch_mesh(chunk)          # the samples of a chunk are sharded over the devices
-    missions = {c: build(base, args.scenario, c, args.gains, args.duration, dtype, args.current_model)
-                for c in CONTROLLERS}
-    m = missions[ctrls[0]]
+    m = missions[study.controllers[0]]
     prog = program(m.planner)         # one program for every controller (the gains pick it)
     shared = replicate((m.scenario, m.model, m.nominal, m.q0, m.planner_params, spec), mesh)
-    row = 0
-    for c in ctrls:
+    for row, c in zip(range(0, samples * len(study.controllers), samples), study.controllers):
         if row + samples <= done:            # this controller is already complete
-            row += samples
             continue
         gains = replicate(switch_gains(missions, c), mesh)
         for lo in range(0, samples, chunk):
@@ -299,31 +299,77 @@ def run(args) -> int:
             if row + hi <= done:
                 continue
             idx = np.minimum(np.arange(lo, lo + chunk), samples - 1)   # pad to one program size
-            vals_c = shard_leading({k: np.asarray(v[idx], jnp.dtype(dtype)) for k, v in values.items()}, mesh)
-            J, div = fetch(prog(vals_c, shard_leading(np.asarray(keys)[idx], mesh), gains, *shared))
-            J, div = np.asarray(J, float)[: hi - lo], np.asarray(div, bool)[: hi - lo]
-            _, failed, loss = summarise(J, div, failure)
-            lines = [",".join(_cell(x) for x in [i, c] + value_cells(values, i) + list(J[i - lo])
-                              + [float(loss[i - lo]), bool(div[i - lo]), bool(failed[i - lo])])
-                     for i in range(lo, hi) if row + i >= done]
-            _append(csv_path, lines)
-            say(f"  {c}: samples {hi}/{samples}")
-        row += samples
-    rows = _read(csv_path)
+            vals = shard_leading({k: np.asarray(v[idx], jnp.dtype(dtype)) for k, v in values.items()}, mesh)
+            J, div, h = fetch(prog(vals, shard_leading(keys[idx], mesh), gains, *shared))
+            first = max(lo, done - row)
+            yield c, first, hi, (np.asarray(J, float)[first - lo: hi - lo], np.asarray(div, bool)[first - lo: hi - lo],
+                                 np.asarray(h, float)[first - lo: hi - lo])
+
+
+def run(args) -> int:
+    import jax.numpy as jnp
+    from uvms_jax import health, scenarios
+    from .columns import TAIL, health_cells, sat_columns, settle_tolerance, write_units
+    from .mission import CONTROLLERS, build
+    from .output import model_info, run_info
+    from .store import Store, check_out
+    study = Study.from_args(args)
+    out = check_out(args.out or "runs/montecarlo")
+    say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
+    with Store.open(out, "montecarlo") as store:
+        dtype = jnp.float64 if args.x64 else jnp.float32
+        base = resolve_model(args)
+        values = draw_model_values(study.unc, study.samples, np.random.default_rng(study.seed))
+        spec = scenarios.DisturbanceSpec(**{k: study.unc[k][1]["value"] for k in DIST_KEYS if k in study.unc})
+        missions = {c: build(base, args.scenario, c, args.gains, args.duration, dtype, args.current_model)
+                    for c in CONTROLLERS}
+        actuators = health.actuator_names(missions[study.controllers[0]].model)
+        flags = ["settled"] + sat_columns(actuators) + TAIL             # health_cells' keys
+        header = ["sample", "controller"] + value_columns(values) + J_NAMES + ["loss", "diverged", "failed"] + flags
+        store.resolved = study.resolved(args, base)
+        done = store.table("samples.csv", header)
+        manifest = {**model_info(args, base), "chunk": args.chunk, "settle_tolerance": settle_tolerance(),
+                    **run_info(args), "complete": False}
+        store.write_manifest(manifest)
+        write_units(out, {"samples.csv": header})
+        steps = int(missions[study.controllers[0]].scenario.steps)
+        say(f"uvms montecarlo: {study.samples} samples x {', '.join(study.controllers)} on {args.scenario}"
+            + (f"; resuming after row {done}" if done else "") + "; compiling (or loading from the cache) ...")
+        for c, lo, hi, (J, div, h) in _chunks(study, missions, values, spec, min(args.chunk, study.samples),
+                                              done, dtype):
+            _, failed, loss = summarise(J, div, study.failure)
+            rows = []
+            for i in range(hi - lo):
+                hc = health_cells(h[i], div[i], steps, actuators)
+                rows.append([lo + i, c] + value_cells(values, lo + i) + list(J[i])
+                            + [float(loss[i]), bool(div[i]), bool(failed[i])] + [hc[k] for k in flags])
+            store.append("samples.csv", rows)
+            say(f"  {c}: samples {hi}/{study.samples}")
+        _finish(store, study, manifest, say)
+    return 0
+
+
+def _finish(store, study, manifest, say):
+    """summary.json, boxplots.png and the complete manifest from samples.csv."""
+    from .output import write_json
+    out = store.path
+    rows = _read(out / "samples.csv")
     by_ctrl = {}
-    for c in ctrls:
+    for c in study.controllers:
         sel = [r for r in rows if r["controller"] == c]
         J = np.array([[float(r[n]) for n in J_NAMES] for r in sel])
         div = np.array([r["diverged"] == "true" for r in sel])
-        by_ctrl[c], _, _ = summarise(J, div, failure)
+        by_ctrl[c], _, _ = summarise(J, div, study.failure)
+        by_ctrl[c]["settled"] = int(sum(r["settled"] == "true" for r in sel))
         s_ = by_ctrl[c]
-        say(f"  {c}: failure rate {s_['failure_rate']:.3f}, diverged {s_['diverged']}/{samples}, "
-            f"loss q50 {s_['loss']['q50']}, J7 q95 {s_['J7']['q95']}")
-    write_json(out / "summary.json", {**by_ctrl[ctrls[0]], "controller": ctrls[0], "by_controller": by_ctrl})
-    write_manifest(out, args, {"resolved": resolved, "chunk": args.chunk, "complete": True})
-    _boxplots(out, rows, ctrls)
+        say(f"  {c}: failure rate {s_['failure_rate']:.3f}, diverged {s_['diverged']}/{study.samples}, "
+            f"settled {s_['settled']}/{study.samples}, loss q50 {s_['loss']['q50']}, J7 q95 {s_['J7']['q95']}")
+    c0 = study.controllers[0]
+    write_json(out / "summary.json", {**by_ctrl[c0], "controller": c0, "by_controller": by_ctrl})
+    manifest["complete"] = True
+    store.write_manifest(manifest)
+    _boxplots(out, rows, study.controllers)
     say(f"wrote {out}/samples.csv, summary.json, boxplots.png")
-    return 0
 
 
 def controllers_of(args, known):
@@ -345,63 +391,8 @@ def controllers_of(args, known):
     return ctrls
 
 
-def _cell(x):
-    if isinstance(x, bool):
-        return str(x).lower()
-    if isinstance(x, (float, np.floating)):
-        return repr(float(x))
-    return str(x)
-
-
-def _append(path, lines):
-    """Append whole lines and flush them to disk (a kill loses at most the chunk in flight)."""
-    import os
-    if not lines:
-        return
-    with open(path, "a") as f:
-        f.write("\n".join(lines) + "\n")
-        f.flush()
-        os.fsync(f.fileno())
-
-
 def _read(path):
     import csv
     with open(path, newline="") as f:
         return list(csv.DictReader(f))
 
-
-def _resume(csv_path, man_path, resolved, header) -> int:
-    """Rows already written by an identical earlier run (0: start afresh). A different run
-    in the same directory is an error, so nothing partial is trusted."""
-    import json
-    if not csv_path.exists():
-        return 0
-    try:
-        old = json.loads(man_path.read_text()).get("resolved")
-    except (FileNotFoundError, ValueError):
-        old = None
-    if old != json.loads(json.dumps(resolved)):
-        raise UsageError(f"{csv_path.parent}: holds a different Monte Carlo run; use a new --out")
-    text = csv_path.read_text()
-    lines = text.split("\n")
-    complete = lines[:-1]      # the text after the last newline is empty or a half-written line
-    if not complete or complete[0] != ",".join(header):
-        raise UsageError(f"{csv_path}: unexpected header; use a new --out")
-    csv_path.write_text("\n".join(complete) + "\n")
-    return len(complete) - 1
-
-
-def _boxplots(out, rows, ctrls):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(1, 4, figsize=(13, 3.5))
-    for ax, name in zip(axes, ["loss", "J3", "J7", "J8"]):
-        data = [[float(r[name]) for r in rows if r["controller"] == c and r["diverged"] != "true"] for c in ctrls]
-        ax.boxplot(data, tick_labels=ctrls)
-        ax.set_title(name)
-        ax.grid(alpha=0.3)
-    fig.suptitle("Monte Carlo: distributions over samples (diverged samples left out)")
-    fig.tight_layout()
-    fig.savefig(out / "boxplots.png", dpi=110)
-    plt.close(fig)

@@ -11,6 +11,19 @@ from importlib import metadata
 from pathlib import Path
 
 
+_ARGV: list = []
+
+
+def set_command(argv) -> None:
+    """Record the command's arguments (what `uvms` was given, from the shell or `cli.main(argv)`)."""
+    _ARGV[:] = [str(a) for a in (sys.argv[1:] if argv is None else argv)]
+
+
+def command_line() -> str:
+    """'uvms ARGS...' of the running command."""
+    return " ".join(["uvms"] + (_ARGV or sys.argv[1:]))
+
+
 def versions() -> dict:
     out = {"python": platform.python_version()}
     for pkg in ("uvms-jax", "jax", "jaxlib", "numpy", "optax", "pin"):
@@ -28,9 +41,25 @@ def device() -> str:
 
 
 def out_dir(args, default: str) -> Path:
-    path = Path(args.out or default)
+    """--out (or `default`) as a created directory; UsageError when it exists as a file."""
+    from .store import check_out
+    path = check_out(args.out or default)
     path.mkdir(parents=True, exist_ok=True)
     return path
+
+
+def model_info(args, model) -> dict:
+    """What the manifests record of the model: its name and the preset or file it came from."""
+    import uvms_jax
+    preset = None if args.model else (args.preset or uvms_jax.DEFAULT_PRESET)
+    return {"model": model.name, "preset": preset, "model_file": args.model}
+
+
+def run_info(args) -> dict:
+    """The parts of every manifest after the command: config (the parsed flags), versions,
+    device and time."""
+    return {"config": dict(vars(args)), "versions": versions(), "device": device(),
+            "time": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
 
 
 def _clean(x):
@@ -50,9 +79,7 @@ def write_json(path: Path, data) -> None:
 
 
 def write_manifest(path: Path, args, extra=None) -> None:
-    cfg = {k: v for k, v in vars(args).items()}
-    data = {"command": " ".join(["uvms"] + sys.argv[1:]), "config": cfg, "versions": versions(),
-            "device": device(), "time": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    data = {"command": command_line(), **run_info(args)}
     if extra:
         data.update(extra)
     write_json(path / "manifest.json", data)

@@ -1,8 +1,9 @@
 """`uvms table`: the paper's Table 1 — four controllers x S1-S3 — beside the paper's values.
 
-Writes table1.csv (long: scenario, controller, J1..J8, diverged), table1.md (ours and
-the paper's side by side, the best controller per column in each, and whether they
-agree) and manifest.json. Every mission of the table is a lane of ONE compiled program
+Writes table1.csv (long: scenario, controller, J1..J8, diverged, settled, sat_<actuator>,
+tail errors, paper_J1..paper_J8; units in units.json), table1.md (ours and the paper's side
+by side, the best controller per column in each, whether they agree, and per run whether it
+settled and its most saturated actuator) and manifest.json. Every mission of the table is a lane of ONE compiled program
 (`Job`): the controllers as members of a `controllers.switch`, the scenarios stacked.
 
 β, which the paper does not give, is fixed with `--beta` or chosen by a small sweep
@@ -23,11 +24,13 @@ import time
 
 import numpy as np
 
-from .cli import UsageError, resolve_model
+from .cli import resolve_model
+from .columns import J_NAMES, TAIL, health_cells, sat_columns, settle_tolerance, write_units
+from .errors import UsageError
 from .mission import CONTROLLERS, SCENARIOS, build
-from .output import out_dir, write_manifest
+from .output import model_info, run_info
+from .store import Store, cell, check_out
 
-J_NAMES = [f"J{i}" for i in range(1, 9)]
 
 # Paper Table 1 (Zheng et al. 2024). The text extraction ran the digits together; this
 # is our reading of it. J7 of S1 and S3 is not recorded in the paper (None).
@@ -150,7 +153,7 @@ class Job:
             def one(g, sc):
                 J, carry, _ = simulate(model, controller, g, nominal, sc, None, q0=q0, planner=planner,
                                        planner_params=planner_params)
-                return J, carry.diverged
+                return J, carry.diverged, carry.health
             return jax.vmap(one)(gains, scn)
         _PROGRAM["fn"] = jax.jit(fn)
         return _PROGRAM["fn"]
@@ -172,12 +175,12 @@ class Job:
         return len(self.lanes)
 
     def run(self, compiled=None, arguments=None):
-        """{lane: (J (8,) float, diverged bool)} of every lane (`compiled`: the program's
-        executable for `arguments`, as `program().lower(*arguments).compile()` gives it)."""
+        """{lane: (J (8,) float, diverged bool, health (n_act + 2,))} of every lane (`compiled`: the
+        program's executable for `arguments`, as `program().lower(*arguments).compile()` gives it)."""
         arguments = self.arguments() if arguments is None else arguments
-        J, div = (compiled or self.program())(*arguments)
-        J, div = np.asarray(J, float), np.asarray(div, bool)
-        return {lane: (J[i], bool(div[i])) for i, lane in enumerate(self.lanes)}
+        J, div, h = (compiled or self.program())(*arguments)
+        J, div, h = np.asarray(J, float), np.asarray(div, bool), np.asarray(h, float)
+        return {lane: (J[i], bool(div[i]), h[i]) for i, lane in enumerate(self.lanes)}
 
 
 def choose_beta(results, betas, say):
@@ -278,41 +281,68 @@ def run(args) -> int:
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise UsageError(f"--duration must be a positive number, got {args.duration}")
     dtype = jnp.float64 if args.x64 else jnp.float32
-    model = resolve_model(args)
-    out = out_dir(args, "runs/table")
-    t_start = time.perf_counter()
-    say(f"uvms table: {model.name}, scenarios {','.join(scen)}, controllers {','.join(ctrls)}, "
-        f"current model {current_model}")
-    job = Job.make(model, scen, ctrls, betas, args.gains, args.duration, dtype, args.current_model)
-    say(f"  {job.n_lanes} missions as one program (compiled once, or loaded from the cache)")
-    t0 = time.perf_counter()
-    inputs = job.arguments()
-    compiled = job.program().lower(*inputs).compile()
-    compile_s = time.perf_counter() - t0
-    lanes = job.run(compiled, inputs)
-    beta, beta_sweep = choose_beta(lanes, betas, say) if "proposed" in ctrls else (None, {})
-    results = {}
-    for s_ in scen:
-        for c in ctrls:
-            results[(s_, c)] = lanes[(s_, c, beta if c == "proposed" else None)]
-    total = time.perf_counter() - t_start
-
-    # table1.csv: long format
-    lines = ["scenario,controller," + ",".join(J_NAMES) + ",diverged"]
-    for (s, c), (J, div) in results.items():
-        lines.append(f"{s},{c}," + ",".join(f"{v:.6g}" for v in J) + f",{str(div).lower()}")
-    (out / "table1.csv").write_text("\n".join(lines) + "\n")
-
-    md, agree, compared = _markdown(model.name, scen, ctrls, results, beta, beta_sweep, current_model, job)
-    (out / "table1.md").write_text(md)
-    write_manifest(out, args, {"beta": beta, "beta_sweep": beta_sweep, "current_model": current_model,
-                               "compile_s": compile_s, "wall_s": total,
-                               "best_agreement": {"agree": agree, "compared": compared}})
+    out = check_out(args.out or "runs/table")
+    with Store.open(out, "table") as store:
+        model = resolve_model(args)
+        t_start = time.perf_counter()
+        say(f"uvms table: {model.name}, scenarios {','.join(scen)}, controllers {','.join(ctrls)}, "
+            f"current model {current_model}")
+        job = Job.make(model, scen, ctrls, betas, args.gains, args.duration, dtype, args.current_model)
+        say(f"  {job.n_lanes} missions as one program: compiling (or loading it from the cache) ...")
+        t0 = time.perf_counter()
+        inputs = job.arguments()
+        compiled = job.program().lower(*inputs).compile()
+        compile_s = time.perf_counter() - t0
+        say(f"  compiled in {compile_s:.1f} s; running ...")
+        lanes = job.run(compiled, inputs)
+        beta, beta_sweep = choose_beta(lanes, betas, say) if "proposed" in ctrls else (None, {})
+        results = {(s_, c): lanes[(s_, c, beta if c == "proposed" else None)] for s_ in scen for c in ctrls}
+        total = time.perf_counter() - t_start
+        header = write_csv(out, results, job)
+        md, agree, compared = _markdown(model.name, scen, ctrls, results, beta, beta_sweep, current_model, job)
+        (out / "table1.md").write_text(md)
+        store.write_manifest({**model_info(args, model), "beta": beta, "beta_sweep": beta_sweep,
+                              "current_model": current_model, "gains": _gains_used(job, ctrls, beta),
+                              "settle_tolerance": settle_tolerance(), "compile_s": compile_s, "wall_s": total,
+                              "best_agreement": {"agree": agree, "compared": compared}, **run_info(args)})
+        write_units(out, {"table1.csv": header})
     if not args.quiet:
         print(md)
         print(f"best controller agrees with the paper in {agree} of {compared} columns; "
               f"{total:.1f} s wall ({compile_s:.1f} s compiling); wrote {out}/table1.csv, table1.md")
     return 0
+
+
+def write_csv(out, results, job) -> list:
+    """table1.csv, long: a row per (scenario, controller): ours J1..J8, the flags and health
+    columns, then the paper's values paper_J1..paper_J8 (empty where the paper has none)."""
+    from uvms_jax import health
+    m = next(iter(job.missions.values()))
+    actuators, steps = health.actuator_names(m.model), int(m.scenario.steps)
+    flags = ["diverged", "settled"] + sat_columns(actuators) + TAIL
+    header = ["scenario", "controller"] + J_NAMES + flags + [f"paper_{j}" for j in J_NAMES]
+    lines = [",".join(header)]
+    for (s, c), (J, div, h) in results.items():
+        cells = {"diverged": div, **health_cells(h, div, steps, actuators)}
+        paper = PAPER.get((s, c))
+        lines.append(",".join([s, c] + [f"{v:.6g}" for v in J] + [cell(cells[k]) for k in flags]
+                              + [("" if v is None else f"{v:.6g}") for v in (paper or [None] * len(J_NAMES))]))
+    (out / "table1.csv").write_text("\n".join(lines) + "\n")
+    return header
+
+
+def _gains_used(job, ctrls, beta):
+    """{scenario: gains tables} the table ran (the paper's, or --gains; β as chosen)."""
+    from .gains import as_tables
+    out = {}
+    for (s, c), m in job.missions.items():
+        if c in ctrls:
+            g = m.gains.vehicle
+            if c == "proposed" and beta is not None:
+                g = dataclasses.replace(g, beta=np.asarray(beta, np.asarray(g.beta).dtype))
+            out.setdefault(s, {}).update(as_tables({c: g}))
+        out.setdefault(s, {}).update(as_tables({"joints": m.gains.joints}))
+    return out
 
 
 def _fmt(v):
@@ -321,12 +351,29 @@ def _fmt(v):
     return f"{v:.3g}" if abs(v) < 1e4 else f"{v:.3e}"
 
 
+def _health_md(result, job) -> str:
+    """'settled | Z 62 %' cells of a run: whether it settled, and its most saturated actuator."""
+    from uvms_jax import health
+    if job is None or len(result) < 3:
+        return "– | –"
+    m = next(iter(job.missions.values()))
+    names = health.actuator_names(m.model)
+    h = health_cells(result[2], result[1], int(m.scenario.steps), names)
+    sat = {n: h[f"sat_{n}"] for n in names}
+    worst = max(sat, key=sat.get)
+    return f"{cell(h['settled'])} | " + (f"{worst} {100 * sat[worst]:.0f} %" if sat[worst] > 0 else "none")
+
+
 def _markdown(model_name, scen, ctrls, results, beta, beta_sweep, current_model="fossen", job=None):
+    from uvms_jax.health import SETTLE_ATT, SETTLE_POS, TAIL_FRACTION
     lines = [f"# Table 1: {model_name}, current model {current_model}", "",
              "Ours / paper (Zheng et al. 2024, Simurv). J1–J6: ∫|e| dt per axis [m s, rad s] (S3: J1–J3 on "
              "the tip), J7: max ‖η̃₁‖ [m], J8: ∫‖τ_v‖ dt [N s] (the paper's J8 units are not stated). "
              "Absolute values differ (different model); compare rankings. ✔ = our best controller in the "
-             "column is the paper's best; † = the run diverged (never counted as best).", ""]
+             "column is the paper's best; † = the run diverged (never counted as best). settled: over the "
+             f"last {100 * TAIL_FRACTION:.0f} % of the mission ‖e_pos‖ ≤ {SETTLE_POS} m and |e_att| ≤ "
+             f"{SETTLE_ATT} rad; saturated: the actuator at its limit the longest, and for what fraction "
+             "of the mission.", ""]
     if beta is not None:
         how = (f"chosen by the sweep {beta_sweep['betas']} on perturbed draws of S1 and S2 (seeds "
                f"{beta_sweep['seeds']}), not on the missions below" if beta_sweep else "fixed")
@@ -334,15 +381,16 @@ def _markdown(model_name, scen, ctrls, results, beta, beta_sweep, current_model=
     agree = compared = 0
     causes = []
     for s in scen:
-        lines += [f"## {s}", "", "| controller | " + " | ".join(J_NAMES) + " | diverged |",
-                  "|---" * (len(J_NAMES) + 2) + "|"]
+        lines += [f"## {s}", "", "| controller | " + " | ".join(J_NAMES) + " | diverged | settled | saturated |",
+                  "|---" * (len(J_NAMES) + 4) + "|"]
         ours = {c: results[(s, c)][0].tolist() for c in ctrls}
         diverged = {c: results[(s, c)][1] for c in ctrls}
         paper = {c: PAPER.get((s, c)) for c in ctrls}
         for c in ctrls:
             dag = "†" if diverged[c] else ""
             cells = [f"{_fmt(ours[c][j])}{dag} / {_fmt(paper[c][j] if paper[c] else None)}" for j in range(8)]
-            lines.append(f"| {c} | " + " | ".join(cells) + f" | {str(diverged[c]).lower()} |")
+            lines.append(f"| {c} | " + " | ".join(cells) + f" | {str(diverged[c]).lower()} | "
+                         + _health_md(results[(s, c)], job) + " |")
         marks = []
         for j in range(8):
             bo, bp = _best(ours, j, diverged), _best(paper, j)
@@ -355,7 +403,7 @@ def _markdown(model_name, scen, ctrls, results, beta, beta_sweep, current_model=
             marks.append(f"{'✔' if ok else '✘'} {','.join(bo)} / {','.join(bp)}")
             if not ok and job is not None and not diverged[bp[0]]:
                 causes.append(f"- {s} " + _cause(job, s, j, bo, bp, ours))
-        lines.append("| best (ours / paper) | " + " | ".join(marks) + " | |")
+        lines.append("| best (ours / paper) | " + " | ".join(marks) + " | | | |")
         lines.append("")
     lines.append(f"Best controller per column agrees with the paper in **{agree} of {compared}** columns.")
     lines.append("")

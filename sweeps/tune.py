@@ -14,12 +14,13 @@ Writes to --out (default runs/tune-S2-proposed):
     checkpoint.npz, manifest.json  rerunning the same command resumes from the last step
 
 A config TOML (--config) may hold a [tune] table with the flags' names (dashes as
-underscores) and [tune.gains.NAME] tables: tie, min, max, transform (see tuning/params.py).
+underscores) and [tune.gains.NAME] tables: tie, min, max, transform (docs/formats.md#tune).
 Flags given on the command line win over the file.
 """
 
 from __future__ import annotations
 
+import argparse
 import csv
 import dataclasses
 import math
@@ -30,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from .cli import CURRENT_MODELS, UsageError, current_model_flag, resolve_model
-from .output import out_dir, write_json, write_manifest
+from .output import write_json
 
 HOLDOUT_OFFSET = 1_000_000       # held-out seeds: seed + HOLDOUT_OFFSET + i (never used in tuning)
 J_NAMES = [f"J{i}" for i in range(1, 9)]
@@ -49,16 +50,25 @@ DEFAULTS = {
 def add_parser(sub):
     t = sub.add_parser(
         "tune", help="gradient tuning under the stability condition: gains.toml, history.csv, report",
-        description="Tune a controller's gains by gradient descent (optax Adam) through the whole "
-                    "closed-loop mission: the loss is a weighted sum of the smooth J-indices averaged "
-                    "over disturbance seeds (and scenarios), plus, for the proposed controller, a smooth "
-                    "hinge keeping the paper's stability margins m_1..m_3 positive and the ultimate "
-                    "bound r* below --r-max. Reports tuned vs initial gains on held-out seeds. "
-                    "Example: uvms tune --scenario S2 --steps 60 --out runs/tune")
-    t.add_argument("--config", default=None, metavar="FILE", help="TOML with a [tune] table (flags win)")
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Tune a controller's gains by gradient descent (optax Adam) through the whole\n"
+                    "closed-loop mission: the loss is a weighted sum of the smooth J-indices averaged\n"
+                    "over disturbance seeds (and scenarios), plus, for the proposed controller, a\n"
+                    "smooth hinge keeping the paper's stability margins m_1..m_3 positive and the\n"
+                    "ultimate bound r* below --r-max. Reports tuned vs initial gains on held-out\n"
+                    "seeds. Writes gains.toml, history.csv, report.json and report.md to --out\n"
+                    "(default runs/tune-SCENARIO-CONTROLLER).",
+        epilog="Example (2 steps on 2 seeds of S1, 2 s missions; then the paper's S2 run):\n"
+               "  uvms tune --config docs/examples/tune.toml --out runs/example-tune\n"
+               "  uvms tune --scenario S2 --steps 60 --out runs/tune\n\n"
+               "Input files (config, gains, disturbance spreads, model): docs/formats.md")
+    t.add_argument("--config", default=None, metavar="FILE",
+                   help="TOML with a [tune] table of these flags' settings and [tune.gains.NAME] tables "
+                        "(docs/formats.md#tune); flags win")
     t.add_argument("--scenario", default=None, help="S1 | S2 | S3, or several comma-separated (default S2)")
     t.add_argument("--controller", default=None, help="proposed (default) | pid | smc | robust")
-    t.add_argument("--gains", default=None, metavar="FILE", help="starting gains TOML (default: the paper's)")
+    t.add_argument("--gains", default=None, metavar="FILE",
+                   help="starting gains TOML (docs/formats.md#gains; default: the paper's)")
     t.add_argument("--duration", type=float, default=None, help="mission length [s] (default 50)")
     current_model_flag(t)
     t.add_argument("--seeds", type=int, default=None, help="disturbance seeds per step (default 8)")
@@ -86,17 +96,24 @@ def add_parser(sub):
                    help="each margin keeps at least this fraction of its start (default 0.1)")
     t.add_argument("--r-max", type=float, default=None, help="bound on r* (default 2 sqrt(eps_theta))")
     t.add_argument("--eps-theta", type=float, default=None, help="ε_Θ >= |Θ_g|² (default 1e8)")
-    t.add_argument("--patience", type=int, default=None, help="early stop after N steps without improvement (15)")
-    t.add_argument("--time-limit", type=float, default=None, help="stop the gradient loop after N seconds")
+    t.add_argument("--patience", type=int, default=None,
+                   help="early stop after N steps without improvement (default 15)")
+    t.add_argument("--time-limit", type=float, default=None,
+                   help="stop the gradient loop once the steps after the first have taken N seconds "
+                        "(the first step compiles, or loads from the cache, and is not counted; "
+                        "default: no limit). report.json says why the loop stopped")
     t.add_argument("--holdout", type=int, default=None, help="held-out seeds of the final report (default 64)")
-    t.add_argument("--baselines", default=None, help="also run random,cmaes at the same loss and budget")
+    t.add_argument("--baselines", default=None,
+                   help="also run random,cmaes (either or both) at the same loss and budget (default: none)")
     t.add_argument("--budget-factor", type=float, default=None,
                    help="baseline rollouts = this x the gradient run's (default 5)")
     t.add_argument("--population", type=int, default=None,
                    help="baseline candidates per generation (default 16, at least 4)")
-    t.add_argument("--pareto", type=int, default=None, help="K > 1: tracking vs J8 front of K weights")
+    t.add_argument("--pareto", type=int, default=None,
+                   help="K > 1: tracking vs J8 front of K weights (default 0: off)")
     t.add_argument("--uncertainty", default=None, metavar="FILE",
-                   help="disturbance spreads TOML ([uncertainty.NAME] value = x; default: montecarlo's)")
+                   help="disturbance spreads TOML ([uncertainty.NAME] value = x: docs/formats.md#disturbances; "
+                        "default: the disturbance spreads of uvms montecarlo's default spec)")
     return t
 
 
@@ -198,25 +215,33 @@ def gain_options(raw: dict, where) -> dict:
 
 # --- the run ----------------------------------------------------------------------------
 
+STOPS = {"steps": "reached --steps", "patience": "no improvement in --patience steps",
+         "time_limit": "--time-limit reached (the steps after the first, which compiles)",
+         None: "no steps left (this --out holds the state of a finished loop)"}
+
+
 def run(args) -> int:
     cfg = resolve(args)
+    from .store import Store, check_out
+    out = check_out(args.out or f"runs/tune-{'-'.join(cfg['scenarios'])}-{cfg['controller']}")
+    with Store.open(out, "tune") as store:
+        return _run(args, cfg, store)
+
+
+def _setup(args, cfg, say):
+    """(missions, space, objective, optimiser, tuning, holdout, base model) of the run (UsageError on bad input)."""
     import jax.numpy as jnp
-    from tuning import baselines, gradient
-    from tuning.objective import Objective, Tuning, margins_of, problem_from_mission
+    from tuning import gradient
+    from tuning.objective import Objective, Tuning, problem_from_mission
     from tuning.params import GainSpace, GainOption, TuningError
     from .batch import draws
-    from .gains import write_gains_file
     from .mission import build
     from .montecarlo import disturbance_spec
-
-    say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
-    t_all = time.perf_counter()
     dtype = jnp.float64 if args.x64 else jnp.float32
     base = resolve_model(args)
     missions = [build(base, s, cfg["controller"], cfg["gains"], cfg["duration"], dtype, cfg["current_model"])
                 for s in cfg["scenarios"]]
     spec = disturbance_spec(cfg["uncertainty"], "uvms tune")
-    out = out_dir(args, f"runs/tune-{'-'.join(cfg['scenarios'])}-{cfg['controller']}")
     try:
         space = GainSpace.make(missions[0].gains.vehicle, cfg["gain_options"], cfg["free"],
                                GainOption(tie=cfg["tie"]))
@@ -233,57 +258,44 @@ def run(args) -> int:
     holdout = tuple(problem_from_mission(m, draws(m, cfg["holdout"], cfg["seed"] + HOLDOUT_OFFSET, spec))
                     for m in missions)
     tuning = Tuning(space, problems, objective, certified)
-    data = tuning.data()
-    theta0 = space.theta0
-    M_hat = missions[0].nominal.M_hat
-    m0 = np.asarray(margins_of(space, jnp.asarray(theta0, dtype), M_hat, objective.eps_theta)) if certified \
-        else np.zeros(4)
+    say(f"tuning {space.size} parameters of {cfg['controller']} on {', '.join(cfg['scenarios'])} "
+        f"({base.name}), {cfg['seeds']} seeds, {cfg['mode']} mode; compiling (or loading from the cache) ...")
+    return missions, space, objective, opt, tuning, holdout, base, dtype
+
+
+def _run(args, cfg, store) -> int:
+    import jax.numpy as jnp
+    from tuning import baselines, gradient
+    from tuning.objective import margins_of
+    from .gains import write_gains_file
+    from .output import model_info, run_info
+    say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
+    t_all = time.perf_counter()
+    out = store.path
+    missions, space, objective, opt, tuning, holdout, base, dtype = _setup(args, cfg, say)
+    data, theta0, certified = tuning.data(), space.theta0, tuning.certified
+    m0 = np.asarray(margins_of(space, jnp.asarray(theta0, dtype), missions[0].nominal.M_hat,
+                               objective.eps_theta)) if certified else np.zeros(4)
     resolved = {k: v for k, v in cfg.items() if k != "gain_options"}
     resolved["gain_options"] = {k: dataclasses.asdict(v) for k, v in cfg["gain_options"].items()}
     resolved.update(model=base.name, x64=bool(args.x64), parameters=space.labels())
-    say(f"tuning {space.size} parameters of {cfg['controller']} on {', '.join(cfg['scenarios'])} "
-        f"({base.name}), {cfg['seeds']} seeds, {cfg['mode']} mode")
-
-    loss_fn = gradient.make_loss(tuning)
+    store.resolved = resolved
     w = jnp.asarray(cfg["weights"], dtype)
-    ones = jnp.ones(len(problems), dtype)
-    _, aux0 = loss_fn(jnp.asarray(theta0, dtype), data, w, ones, jnp.asarray(m0, dtype))
+    _, aux0 = gradient.make_loss(tuning)(jnp.asarray(theta0, dtype), data, w, jnp.ones(len(tuning.problems), dtype),
+                                         jnp.asarray(m0, dtype))
     J0 = np.asarray(aux0["J_mean"], np.float64)
     l_ref = J0 @ np.asarray(cfg["weights"])
     if np.any(np.asarray(aux0["diverged"]) >= cfg["seeds"]) or not np.all(np.isfinite(l_ref)) or np.any(l_ref <= 0):
         raise UsageError("the starting gains diverge on every tuning seed (or give a zero loss): start from gains that run")
     say(f"  start: loss {float(np.sum(l_ref)):.5g} (smooth J, tuning seeds); "
         + ("margins " + ", ".join(f"{x:.3g}" for x in m0) if certified else "no stability certificate"))
-
     if cfg["pareto"]:
         from .tune_report import pareto
         return pareto(cfg, tuning, opt, data, missions, holdout, l_ref, J0, m0, out, args, say, dtype, resolved)
-
-    # resume
-    man_path, hist_path, state_path = out / "manifest.json", out / "history.csv", out / "checkpoint.npz"
-    resume = _resume(man_path, state_path, resolved)
-    write_manifest(out, args, {"resolved": resolved, "complete": False})
-    step_fn = gradient.make_step(tuning, opt, cfg["mode"], cfg["checkpoint"])
+    manifest = {**model_info(args, base), **run_info(args), "complete": False}
+    history, stopped, loop_s = _loop(store, cfg, tuning, opt, data, theta0, l_ref, m0, dtype, say, manifest)
     per_eval = baselines.rollouts_per_eval(tuning)
-    header = (["step", "loss", "tracking", "penalty"] + J_NAMES + MARGINS
-              + ["diverged", "grad_norm", "skipped", "time_s", "rollouts"] + space.labels())
-    history = _read_history(hist_path) if resume else []
-    if not resume:
-        _write_rows(hist_path, header, [], mode="w")
-    t_loop = time.perf_counter()
-    for rec in gradient.run(tuning, opt, step_fn, theta0, data, cfg["weights"], l_ref, m0, steps=cfg["steps"],
-                            patience=cfg["patience"], time_limit=cfg["time_limit"], state_path=state_path,
-                            resume=resume, dtype=dtype):
-        row = ([rec["step"], rec["loss"], rec["tracking"], rec["penalty"]]
-               + list(rec["J"].mean(0) if len(problems) == 1 else rec["J"].sum(0)) + list(rec["margins"])
-               + [int(np.sum(rec["diverged"])), rec["grad_norm"], rec["skipped"], rec["time_s"],
-                  (rec["step"] + 1) * per_eval]
-               + _param_values(space, rec["theta"]))
-        _write_rows(hist_path, header, [row], mode="a")
-        history.append(dict(zip(header, row)))
-        say(f"  step {rec['step']:4d}  loss {rec['loss']:.5g}  penalty {rec['penalty']:.3g}  "
-            f"|g| {rec['grad_norm']:.3g}  {rec['time_s']:.2f} s{'  (skipped: non-finite)' if rec['skipped'] else ''}")
-    loop_s = time.perf_counter() - t_loop
+    state_path = out / "checkpoint.npz"
     best_theta = _best_from(state_path) if state_path.exists() else theta0     # best loss seen, not the last
     tuned = space.gains(jnp.asarray(best_theta, dtype))
     _write_gains(out / "gains.toml", cfg["controller"], tuned, missions[0].gains.joints, write_gains_file)
@@ -291,15 +303,50 @@ def run(args) -> int:
     plot_history(out, history, certified)
     report = final_report(cfg, tuning, missions, holdout, missions[0].gains.vehicle, tuned, objective, out, say,
                           rollouts=len(history) * per_eval, loop_s=loop_s, t_start=t_all,
-                          steps=len(history))
+                          steps=len(history), stopped=stopped)
     if cfg["baselines"]:
         from .tune_report import run_baselines
         report["baselines"] = run_baselines(cfg, tuning, data, w, l_ref, m0, history, per_eval, out, say, dtype)
         write_json(out / "report.json", report)
-    write_manifest(out, args, {"resolved": resolved, "complete": True})
+    store.write_manifest({**manifest, "complete": True})
     say(f"wrote {out}/gains.toml, history.csv, report.json, report.md, loss.png"
         + (", margins.png" if certified else ""))
     return 0
+
+
+def _loop(store, cfg, tuning, opt, data, theta0, l_ref, m0, dtype, say, manifest):
+    """The gradient loop with history.csv appended per step through the store, resumed from
+    checkpoint.npz; returns (history rows, {"reason", "message"}, loop seconds)."""
+    from tuning import baselines, gradient
+    state_path = store.path / "checkpoint.npz"
+    resume = _resume(store, state_path)
+    store.write_manifest(manifest)
+    space = tuning.space
+    header = (["step", "loss", "tracking", "penalty"] + J_NAMES + MARGINS
+              + ["diverged", "grad_norm", "skipped", "time_s", "rollouts"] + space.labels())
+    if not resume:
+        (store.path / "history.csv").unlink(missing_ok=True)
+    store.table("history.csv", header, keep=_state_step(state_path) if resume else 0)
+    history = _read_history(store.path / "history.csv")
+    per_eval = baselines.rollouts_per_eval(tuning)
+    step_fn = gradient.make_step(tuning, opt, cfg["mode"], cfg["checkpoint"])
+    reason, t_loop = None, time.perf_counter()
+    for rec in gradient.run(tuning, opt, step_fn, theta0, data, cfg["weights"], l_ref, m0, steps=cfg["steps"],
+                            patience=cfg["patience"], time_limit=cfg["time_limit"], state_path=state_path,
+                            resume=resume, dtype=dtype):
+        row = ([rec["step"], rec["loss"], rec["tracking"], rec["penalty"]]
+               + list(rec["J"].mean(0) if len(tuning.problems) == 1 else rec["J"].sum(0)) + list(rec["margins"])
+               + [int(np.sum(rec["diverged"])), rec["grad_norm"], rec["skipped"], rec["time_s"],
+                  (rec["step"] + 1) * per_eval]
+               + _param_values(space, rec["theta"]))
+        store.append("history.csv", [row])
+        history.append(dict(zip(header, row)))
+        reason = rec["stop"]
+        say(f"  step {rec['step']:4d}  loss {rec['loss']:.5g}  penalty {rec['penalty']:.3g}  "
+            f"|g| {rec['grad_norm']:.3g}  {rec['time_s']:.2f} s{'  (skipped: non-finite)' if rec['skipped'] else ''}")
+    stopped = {"reason": reason, "message": STOPS[reason] + f" after {len(history)} steps"}
+    say(f"  stopped: {stopped['message']}")
+    return history, stopped, time.perf_counter() - t_loop
 
 
 def _param_values(space, theta):
@@ -321,16 +368,6 @@ def _write_gains(path, controller, vehicle, joints, writer):
     writer(path, {controller: vehicle, "joints": joints})
 
 
-def _write_rows(path, header, rows, mode):
-    with open(path, mode, newline="") as f:
-        wr = csv.writer(f)
-        if mode == "w":
-            wr.writerow(header)
-        for r in rows:
-            wr.writerow([("true" if x else "false") if isinstance(x, (bool, np.bool_)) else x for x in r])
-        f.flush()
-
-
 def _read_history(path):
     if not path.exists():
         return []
@@ -339,20 +376,21 @@ def _read_history(path):
                 for r in csv.DictReader(f)]
 
 
-def _resume(man_path, state_path, resolved) -> bool:
+def _resume(store, state_path) -> bool:
     """True when --out holds an unfinished run of the same settings (continue it); a
     different run's directory is refused, a finished one of the same settings restarts."""
-    import json
-    if not (man_path.exists() and state_path.exists()):
+    if store.previous is None or not state_path.exists():
         state_path.unlink(missing_ok=True)
         return False
-    try:
-        old = json.loads(man_path.read_text())
-    except json.JSONDecodeError:
-        return False
-    if json.loads(json.dumps(old.get("resolved"), default=str)) != json.loads(json.dumps(resolved, default=str)):
-        raise UsageError(f"{man_path.parent} holds a different tuning run: use another --out or delete it")
-    if old.get("complete"):
+    if not store.same_run():
+        raise UsageError(f"{store.path} holds a different tuning run: use another --out or delete it")
+    if store.previous.get("complete"):
         state_path.unlink()
         return False
     return True
+
+
+def _state_step(state_path) -> int:
+    """The number of steps the saved state has taken (history.csv keeps as many rows)."""
+    with np.load(state_path) as z:
+        return int(z["step"])

@@ -11,12 +11,16 @@ import time
 import numpy as np
 
 from .output import write_json
+from .plots import baselines_figure, pareto_figure, tune_history
 
 J_NAMES = [f"J{i}" for i in range(1, 9)]
+plot_history = tune_history      # loss.png, margins.png; sweeps/tune.py imports it from here
 
 
 def _gains_dict(g) -> dict:
-    return {f.name: np.asarray(getattr(g, f.name), np.float64).tolist() for f in dataclasses.fields(g)}
+    """{gain: number or list} at the gains' own precision (as gains.toml writes them)."""
+    from .gains import as_tables
+    return as_tables({"g": g})["g"]
 
 
 def holdout_eval(missions, holdout, gain_sets):
@@ -47,13 +51,15 @@ def exact_margins(vehicle, M_hat, eps_theta):
 
 
 def final_report(cfg, tuning, missions, holdout, initial, tuned, objective, out, say, *, rollouts, loop_s,
-                 t_start, steps):
+                 t_start, steps, stopped=None):
     """report.json / report.md: initial vs tuned on the held-out seeds. wall_s runs from
-    t_start (the start of the command, after imports) to the end of the held-out evaluation."""
+    t_start (the start of the command, after imports) to the end of the held-out evaluation;
+    `stopped`: why the gradient loop ended ({"reason", "message"})."""
     res = holdout_eval(missions, holdout, [initial, tuned])
     wall_s = time.perf_counter() - t_start
     rep = {"scenarios": {}, "weights": cfg["weights"], "holdout_seeds": cfg["holdout"],
-           "tuning_seeds": cfg["seeds"], "steps": steps, "rollouts": rollouts, "loop_s": loop_s, "wall_s": wall_s,
+           "tuning_seeds": cfg["seeds"], "steps": steps, "stopped": stopped, "rollouts": rollouts,
+           "loop_s": loop_s, "wall_s": wall_s,
            "initial_gains": _gains_dict(initial), "tuned_gains": _gains_dict(tuned)}
     for name, (J, div) in res.items():
         a, b = summarise(J[0], div[0], cfg["weights"]), summarise(J[1], div[1], cfg["weights"])
@@ -69,7 +75,8 @@ def final_report(cfg, tuning, missions, holdout, initial, tuned, objective, out,
     write_json(out / "report.json", rep)
     lines = [f"# uvms tune: {cfg['controller']} on {', '.join(cfg['scenarios'])}", "",
              f"{steps} steps, {rollouts} rollouts, {loop_s:.1f} s in the gradient loop, {wall_s:.1f} s in all; "
-             f"{cfg['holdout']} held-out seeds (exact metrics)", "",
+             f"{cfg['holdout']} held-out seeds (exact metrics)"
+             + (f"; stopped: {stopped['message']}" if stopped else ""), "",
              "| scenario | gains | " + " | ".join(J_NAMES) + " | loss | diverged |",
              "|---" * 12 + "|"]
     for name, r in rep["scenarios"].items():
@@ -94,41 +101,6 @@ def final_report(cfg, tuning, missions, holdout, initial, tuned, objective, out,
         say(f"  tuned margins m_1 {t['m_1']:.4g}, m_2 {t['m_2']:.4g}, m_3 {t['m_3']:.4g}, r* {t['r_star']:.4g}"
             f" (bound {rep['margins']['r_max']:.4g})")
     return rep
-
-
-def plot_history(out, history, certified):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    if not history:
-        return
-    k = [h["step"] for h in history]
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    ax.plot(k, [h["loss"] for h in history], label="loss")
-    ax.plot(k, [h["tracking"] for h in history], "--", label="J terms")
-    ax.plot(k, [h["penalty"] for h in history], ":", label="stability penalty")
-    ax.set_yscale("symlog", linthresh=1e-3)
-    ax.set_xlabel("step")
-    ax.set_ylabel("tuning loss (smooth J, tuning seeds)")
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(out / "loss.png", dpi=120)
-    plt.close(fig)
-    if not certified:
-        return
-    fig, axs = plt.subplots(1, 4, figsize=(12, 3))
-    for ax, key, lab in zip(axs, ["margin_1", "margin_2", "margin_3", "r_star"], ["m_1", "m_2", "m_3", "r*"]):
-        v = np.asarray([h[key] for h in history], float)
-        ax.plot(k, v)
-        if np.all(v[np.isfinite(v)] > 0):
-            ax.set_yscale("log")
-        else:                                                          # zero or violated margins
-            ax.axhline(0.0, color="0.5", lw=0.8)
-        ax.set_title(lab)
-        ax.set_xlabel("step")
-    fig.tight_layout()
-    fig.savefig(out / "margins.png", dpi=120)
-    plt.close(fig)
 
 
 def run_baselines(cfg, tuning, data, w, l_ref, m0, history, per_eval, out, say, dtype):
@@ -169,19 +141,7 @@ def run_baselines(cfg, tuning, data, w, l_ref, m0, history, per_eval, out, say, 
         wr = csv.writer(f)
         wr.writerow(["method", "generation", "rollouts", "best_loss", "time_s"])
         wr.writerows(rows)
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    for name, (x, y) in curves.items():
-        ax.plot(x, y, label=name, drawstyle="steps-post")
-    ax.set_xlabel("rollouts")
-    ax.set_ylabel("best tuning loss")
-    ax.set_xscale("log")
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(out / "baselines.png", dpi=120)
-    plt.close(fig)
+    baselines_figure(out, curves)
     return summary
 
 
@@ -245,26 +205,7 @@ def pareto(cfg, tuning, opt, data, missions, holdout, l_ref, J0, m0, out, args, 
         wr = csv.DictWriter(f, fieldnames=list(rows[0]))
         wr.writeheader()
         wr.writerows(rows)
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(5, 4))
-    tuned = rows[1:K + 1]
-    front = sorted(_non_dominated(tuned), key=lambda r: r["J8"])
-    ax.plot([r["J8"] for r in tuned], [r["tracking"] for r in tuned], "o", color="C0", label="tuned, weight λ of J8")
-    ax.plot([r["J8"] for r in front], [r["tracking"] for r in front], "-", color="C0", label="non-dominated")
-    for r in tuned:
-        ax.annotate(f"λ={r['lambda']:.2f}", (r["J8"], r["tracking"]), textcoords="offset points", xytext=(4, 4),
-                    fontsize=8)
-    ax.plot(rows[-1]["J8"], rows[-1]["tracking"], "r*", ms=12, label="paper's gains")
-    if cfg["gains"]:
-        ax.plot(rows[0]["J8"], rows[0]["tracking"], "ks", label="starting gains")
-    ax.set_xlabel("J8 = ∫‖τ_v‖ dt [N s] (held-out mean)")
-    ax.set_ylabel("tracking loss (held-out mean)")
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(out / "pareto.png", dpi=120)
-    plt.close(fig)
+    pareto_figure(out, rows, K, bool(cfg["gains"]))
     write_json(out / "pareto.json", {"points": rows, "wall_s": time.perf_counter() - t0})
     write_manifest(out, args, {"resolved": resolved, "complete": True})
     say(f"wrote {out}/pareto.csv, pareto.png")

@@ -2,8 +2,8 @@
 one namespace, with the non-interactive matplotlib backend, in a scratch directory; then a
 number that each notebook shows is checked against the library computing it another way:
 
-* quickstart: the mission's J (printed) against J1 integrated from its own recorded
-  trajectory, and against the S2/proposed row of the Table 1 it prints (`uvms table`'s
+* quickstart: the mission's J (printed; float32, as `sweeps.api.mission` builds it) against J1
+  integrated from its own recorded trajectory, and against the S2/proposed row of the Table 1 it prints (`uvms table`'s
   batched program, float32, 6 significant digits);
 * sweep_and_montecarlo: the printed best set's loss_mean against one mission per seed
   (`mission.run`, the sweep's seeds PRNGKey(s) and disturbance spreads);
@@ -50,14 +50,15 @@ def _missions_loss(gains_vehicle, scenario, duration, seeds, spec):
 
 def check_quickstart(ns, tmp_path):
     J, traj, dt = np.asarray(ns["J"]), ns["traj"], float(ns["mission"].scenario.dt)
-    # J1 = ∫|e_x| dt, a left Riemann sum over the recorded samples
-    np.testing.assert_allclose(J[0], np.sum(np.abs(np.asarray(traj.e_pose)[:, 0])) * dt, rtol=1e-10)
-    lines = (tmp_path / "runs" / "notebook-table" / "table1.csv").read_text().splitlines()
-    rows = {tuple(l.split(",")[:2]): l.split(",") for l in lines[1:]}
-    header = lines[0].split(",")
+    assert J.shape == (8,) and ns["diverged"] is False
+    # J1 = ∫|e_x| dt, a left Riemann sum over the recorded samples (float32, as the CLI)
+    np.testing.assert_allclose(J[0], np.sum(np.abs(np.asarray(traj.e_pose, np.float64)[:, 0])) * dt, **F32)
+    rows = {(r["scenario"], r["controller"]): r for r in ns["table"].rows}
+    assert ns["table"].out == Path("runs/notebook-table")
+    assert (tmp_path / "runs" / "notebook-table" / "table1.csv").exists()
     row = rows[("S2", "proposed")]
-    table_J = np.array([float(row[header.index(f"J{i}")]) for i in range(1, 9)])
-    assert row[header.index("diverged")] == "false"
+    table_J = np.array([float(row[f"J{i}"]) for i in range(1, 9)])
+    assert row["diverged"] is False
     np.testing.assert_allclose(table_J, J, **F32)
 
 
@@ -109,6 +110,33 @@ def test_notebook_runs(path, tmp_path, monkeypatch):
         exec(compile(src, f"{path.name}[cell {i}]", "exec"), ns)
     assert path.name in CHECKS, f"{path.name}: add a check of what it shows to CHECKS"
     CHECKS[path.name](ns, tmp_path)
+
+
+PUBLIC = {"os", "json", "csv", "math", "pathlib", "numpy", "matplotlib", "matplotlib.pyplot", "jax", "jax.numpy",
+          "uvms_jax", "sweeps.api"}
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
+def test_notebook_uses_the_public_api(path):
+    """Code cells import only the library (`uvms_jax`), `sweeps.api` and general packages;
+    the first cell says how to install and start Jupyter."""
+    import ast
+    nb = json.loads(path.read_text())
+    first = "".join(nb["cells"][0]["source"])
+    assert nb["cells"][0]["cell_type"] == "markdown" and "pip install jupyterlab" in first and "jupyter lab" in first
+    for cell in nb["cells"]:
+        if cell["cell_type"] != "code":
+            continue
+        tree = ast.parse("".join(cell["source"]))
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                names = [f"{node.module}.{a.name}" if node.module == "sweeps" else node.module for a in node.names]
+            else:
+                continue
+            assert set(names) <= PUBLIC, f"{path.name}: imports {names}"
+        assert "sweeps.mission" not in ast.unparse(tree) and "sweeps.cli" not in ast.unparse(tree)
 
 
 def test_there_are_notebooks():

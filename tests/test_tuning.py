@@ -169,11 +169,12 @@ def test_loop_descends_and_resumes_exactly(loop, tmp_path):
     for rec in gradient.run(tun, opt, step, tun.space.theta0, tun.data(), w, lref, m0, state_path=path, **kw):
         first.append(rec)
         if len(first) == 3:
-            break                                            # "killed" after step 2 was saved
+            break             # "killed" after the caller had record 2, before the state of step 2 was saved
     rest = list(gradient.run(tun, opt, step, tun.space.theta0, tun.data(), w, lref, m0, state_path=path,
                              resume=True, **kw))
-    assert [r["step"] for r in rest] == [3, 4, 5]
-    for a, b in zip(full, first + rest):
+    assert [r["step"] for r in rest] == [2, 3, 4, 5]          # the state's count wins: no step lost
+    assert [r["stop"] for r in full] == [None] * 5 + ["steps"]
+    for a, b in zip(full, first[:2] + rest, strict=True):
         np.testing.assert_array_equal(a["theta"], b["theta"])
         assert a["loss"] == b["loss"]
 

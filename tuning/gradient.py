@@ -133,11 +133,16 @@ def run(tuning: Tuning, opt, step_fn, theta0, data, weights, l_ref, m0, *, steps
     """Run up to `steps` optimiser steps; yield one record per step:
 
         {"step", "loss", "tracking", "penalty", "J" (n_problems, 8), "diverged", "margins" (4,),
-         "grad_norm", "skipped", "time_s", "theta" (P,), "best_loss", "best_theta"}
+         "grad_norm", "skipped", "time_s", "theta" (P,), "best_loss", "best_theta", "stop"}
 
     (loss etc. at θ_k before its update). Stops early after `patience` steps without a
-    relative improvement of `rel_tol` of the best loss, or when `time_limit` seconds have
-    passed. With `state_path` the state is saved after every step; `resume` continues from it."""
+    relative improvement of `rel_tol` of the best loss, or when the steps after the first
+    have taken `time_limit` seconds (the first step of a process compiles; it is not
+    counted). "stop" is None while the run goes on, and on the last record the reason it
+    ends: "steps", "patience" or "time_limit". With `state_path` the state is saved after
+    every step, once its record has been consumed (so a record written by the caller is
+    never lost or repeated on resume: a kill between the two leaves one record more than
+    the state's step, and the caller keeps the state's count); `resume` continues from it."""
     dtype = dtype or jnp.zeros(()).dtype
     theta = jnp.asarray(theta0, dtype)
     opt_state = opt.init(theta)
@@ -148,26 +153,31 @@ def run(tuning: Tuning, opt, step_fn, theta0, data, weights, l_ref, m0, *, steps
     w = jnp.asarray(weights, dtype)
     l_ref = jnp.asarray(l_ref, dtype)
     m0 = jnp.asarray(m0, dtype)
-    t_start = time.perf_counter()
+    t_start = None                       # set after the first step (which compiles)
     for k in range(k0, steps):
-        if stale >= patience or (time_limit is not None and time.perf_counter() - t_start > time_limit):
+        if stale >= patience:
             break
         t0 = time.perf_counter()
         new_theta, new_state, L, aux, gnorm, finite = step_fn(theta, opt_state, data, w, l_ref, m0)
         L = float(L)
         dt = time.perf_counter() - t0
+        t_start = time.perf_counter() if t_start is None else t_start
         th_np = np.asarray(theta, np.float64)
         finite = bool(finite)
         if finite and L < best_loss * (1 - rel_tol):
             best_loss, best_theta, stale = L, th_np, 0
         else:
             stale += 1
+        over = time_limit is not None and time.perf_counter() - t_start > time_limit
+        stop = "steps" if k + 1 >= steps else "patience" if stale >= patience else "time_limit" if over else None
         rec = {"step": k, "loss": L, "tracking": float(aux["tracking"]), "penalty": float(aux["penalty"]),
                "J": np.asarray(aux["J_mean"], np.float64), "diverged": np.asarray(aux["diverged"]),
                "margins": np.asarray(aux["margins"], np.float64), "grad_norm": float(gnorm),
                "skipped": not finite, "time_s": dt, "theta": th_np, "best_loss": best_loss,
-               "best_theta": best_theta}
+               "best_theta": best_theta, "stop": stop}
         theta, opt_state = new_theta, new_state
+        yield rec
         if state_path is not None:
             save_state(state_path, theta, best_theta, best_loss, opt_state, k + 1, stale)
-        yield rec
+        if stop is not None:
+            break

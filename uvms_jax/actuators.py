@@ -45,6 +45,17 @@ def _finite_box(tau, tau_max, width):
     return jnp.where(finite, _clip(tau, -lim, lim, width), tau)
 
 
+def thrust_command(model: Model, tau_v):
+    """Thrusts f (m, *b) that produce the vehicle wrench τ_v (6, *b) before their limits:
+    f = T⁺ τ_v with T⁺ = Tᵀ (T Tᵀ)⁻¹ (T has full row rank); (0, *b) without thrusters."""
+    batch_ndim = tau_v.ndim - 1
+    T = _trail(model.actuators.allocation, 2, batch_ndim)
+    if T.shape[1] == 0:
+        return jnp.zeros((0,) + tau_v.shape[1:], tau_v.dtype)
+    TTt = sp.matmul(T, sp.transpose(T)) * jnp.ones_like(tau_v[0])
+    return sp.matTvec(T, sp.solve_spd(TTt, tau_v))
+
+
 def saturate(model: Model, tau, width=None):
     """Applied generalised force (6 + n, *b) for a commanded τ (6 + n, *b)."""
     batch_ndim = tau.ndim - 1
@@ -53,10 +64,8 @@ def saturate(model: Model, tau, width=None):
     T = _trail(act.allocation, 2, batch_ndim)
     if T.shape[1] > 0:
         tau_v = tau[:6]
-        # f = T⁺ τ_v with T⁺ = Tᵀ (T Tᵀ)⁻¹ (T has full row rank)
-        TTt = sp.matmul(T, sp.transpose(T)) * jnp.ones_like(tau_v[0])
-        f = sp.matTvec(T, sp.solve_spd(TTt, tau_v))
-        f = _clip(f, _trail(act.f_min, 1, batch_ndim), _trail(act.f_max, 1, batch_ndim), width)
+        f = _clip(thrust_command(model, tau_v), _trail(act.f_min, 1, batch_ndim),
+                  _trail(act.f_max, 1, batch_ndim), width)
         tau = jnp.concatenate([sp.matvec(T, f) * jnp.ones_like(tau_v), tau[6:]])
     return _finite_box(tau, tau_max, width)
 

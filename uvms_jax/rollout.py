@@ -11,6 +11,7 @@ One control period at t_k = k dt (the state x_k is the one at t_k):
     x_k+1   = integrators.step(model, x_k, τ_k, dt, t ↦ current(t), t=t_k)   (the current at
               every integrator stage's own time; its Gauss–Markov part held over dt)
     acc     = metrics_update(acc, e(x_k, ref_k), τ_k[:6])            (J_8 uses the APPLIED τ_v)
+    h       = health.update(h, τ_cmd, e(x_k, ref_k), in the tail?)   (saturation time, tail errors)
 
 e is the vehicle pose error (kind "vehicle") or [tip position error; vehicle attitude
 error] (kind "tip", tip from `kinematics.end_effector_pose`); a stacked scenario of kind
@@ -39,7 +40,7 @@ from typing import Any, Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from . import kinematics, scenarios
+from . import health, kinematics, scenarios
 from . import spatial as sp
 from .actuators import SMOOTH_WIDTH, saturate, saturate_smooth
 from .checkpoint import checkpointed_scan
@@ -68,12 +69,14 @@ class Planner(NamedTuple):
 class Carry:
     """Scan carry. state: plant state at t; ctrl, plan: controller / planner states;
     tau: τ applied over the last period (6 + n,); acc: metric accumulator (9,);
+    health: `uvms_jax.health` accumulator (n_act + 2,): saturated time per actuator, tail errors;
     gm: Gauss–Markov current (3,); t: time (); diverged: latched flag; t_diverged ()."""
     state: State
     ctrl: Any
     plan: Any
     tau: jax.Array
     acc: jax.Array
+    health: jax.Array
     gm: jax.Array
     t: jax.Array
     diverged: jax.Array
@@ -210,8 +213,11 @@ def simulate(model: Model, controller: Controller, gains, nominal, scn: scenario
     ctrl0 = controller.init(gains, nominal, meas0, ref0)
     gm0 = jnp.zeros(3, dtype) if dist is None else dist.gm_x0
     false = jnp.zeros(x0.nu.shape[1:], bool)
-    carry0 = Carry(state=x0, ctrl=ctrl0, plan=plan0, tau=tau0, acc=metrics_init(like=x0.p), gm=gm0,
+    carry0 = Carry(state=x0, ctrl=ctrl0, plan=plan0, tau=tau0, acc=metrics_init(like=x0.p),
+                   health=health.init(model, x0.p), gm=gm0,
                    t=t0, diverged=false, t_diverged=jnp.full(false.shape, steps * scn.dt, dtype))
+
+    tail0 = health.tail_start(steps)
 
     def body(c: Carry, xs):
         k, t = xs
@@ -232,11 +238,13 @@ def simulate(model: Model, controller: Controller, gains, nominal, scn: scenario
             gm = scenarios.gm_step(dist, c.gm, jax.random.fold_in(key_gm, k), dt)
         e = _error(model, scn, x, ref, tip_ref)
         acc = metrics_update(c.acc, e, None, tau[:6], dt, smooth=smooth, delta=delta, width_max=width_max)
+        h = health.update(c.health, model, tau_cmd, e, k >= tail0)
         tau_bad = ~_tree_finite(tau_cmd, nb)
         bad = tau_bad | ~_state_ok(x_new, bound, nb) | ~_tree_finite((ctrl, plan), nb)
         div = c.diverged | bad
         new = Carry(state=_keep(div, x, x_new), ctrl=_keep(div, c.ctrl, ctrl), plan=_keep(div, c.plan, plan),
                     tau=_keep(div, c.tau, tau), acc=_keep(c.diverged | tau_bad, c.acc, acc),
+                    health=_keep(c.diverged | tau_bad, c.health, h),
                     gm=_keep(div, c.gm, gm), t=t + dt, diverged=div,
                     t_diverged=jnp.where(bad & ~c.diverged, t, c.t_diverged))
         out = None

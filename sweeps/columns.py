@@ -1,0 +1,85 @@
+"""Output columns: their names (one list per concept), units, and the health columns of a run.
+
+Every CSV a command writes has a `units.json` beside it ({file: {column: unit}}), made
+from `units_of(columns)`; metrics.json carries the same under "units". The J names are
+`uvms_jax.metrics.NAMES`; the health quantities are `uvms_jax.health`'s.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from uvms_jax import health
+from uvms_jax.metrics import NAMES
+
+J_NAMES = list(NAMES)
+MARGINS = ["margin_1", "margin_2", "margin_3", "r_star"]
+TAIL = ["tail_pos_error", "tail_att_error"]
+
+UNITS = {
+    "J1": "m s", "J2": "m s", "J3": "m s",          # S3: the tip's x, y, z
+    "J4": "rad s", "J5": "rad s", "J6": "rad s",
+    "J7": "m", "J8": "N s", "loss": "m s + rad s (J1 + ... + J6)",
+    "margin_1": "1 (eigenvalue of the stability condition; > 0 holds)",
+    "margin_2": "1 (eigenvalue of the stability condition; > 0 holds)",
+    "margin_3": "1 (eigenvalue of the stability condition; > 0 holds)",
+    "r_star": "ultimate bound of the composite error (stability.margins)",
+    "tail_pos_error": "m", "tail_att_error": "rad",
+    "diverged": "true/false", "settled": "true/false", "failed": "true/false",
+    "sample": "index", "controller": "name", "scenario": "name", "seed": "index",
+    "com_shift_x": "m", "com_shift_y": "m", "com_shift_z": "m",
+    "cob_shift_x": "m", "cob_shift_y": "m", "cob_shift_z": "m", "payload": "kg",
+    "mass_scale": "1 (factor)", "added_mass_scale": "1 (factor)", "damping_scale": "1 (factor)",
+}
+SAT_UNIT = "1 (fraction of the mission's control periods at the limit)"
+
+
+def sat_columns(names) -> list:
+    """sat_<actuator> for the actuator names of `health.actuator_names`."""
+    return [f"sat_{n}" for n in names]
+
+
+def unit(column: str) -> str:
+    """The unit of one output column ('' when it has none to state)."""
+    for suffix, extra in (("_mean", ""), ("_std", ""), ("_worst", ""), ("_q05", ""), ("_q50", ""), ("_q95", "")):
+        if column.endswith(suffix) and column[: -len(suffix)] in UNITS:
+            return UNITS[column[: -len(suffix)]]
+        if column.endswith(suffix) and column.startswith("sat_"):
+            return SAT_UNIT
+    if column.startswith("sat_"):
+        return SAT_UNIT
+    return UNITS.get(column, "")
+
+
+def units_of(columns) -> dict:
+    return {c: unit(c) for c in columns}
+
+
+def write_units(out: Path, files: dict) -> None:
+    """units.json in `out`: {file name: {column: unit}} for `files` {file name: columns}, merged
+    with what is there."""
+    path = Path(out) / "units.json"
+    data = json.loads(path.read_text()) if path.exists() else {}
+    data.update({name: units_of(cols) for name, cols in files.items()})
+    path.write_text(json.dumps(data, indent=2, ensure_ascii=False) + "\n")
+
+
+def health_cells(h, diverged, steps, names) -> dict:
+    """One run's health columns from its accumulator h (n_act + 2,) over `steps` control
+    periods: sat_<name> (fraction), tail_pos_error, tail_att_error, settled (bool)."""
+    h = np.asarray(h, np.float64)
+    out = {f"sat_{n}": float(v) for n, v in zip(names, health.saturation_fraction(h, steps))}
+    out["tail_pos_error"], out["tail_att_error"] = (float(x) for x in health.tail_errors(h))
+    out["settled"] = bool(health.settled(h, np.bool_(diverged)))
+    return out
+
+
+def settle_tolerance() -> dict:
+    """The settled criterion, as the manifests record it."""
+    return {"position_m": health.SETTLE_POS, "attitude_rad": health.SETTLE_ATT,
+            "tail_fraction": health.TAIL_FRACTION,
+            "rule": "not diverged, and over the last tail_fraction of the mission max ||e_pos|| <= "
+                    "position_m and max |e_att| <= attitude_rad"}

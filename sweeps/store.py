@@ -1,0 +1,175 @@
+"""One results directory (--out): its lock, its manifest and its append-only CSV tables, with resume.
+
+    store = Store.open(args.out, "sweep", resolved)   # before any compiling; UsageError if in use
+    done = store.table("results.csv", header)          # complete rows already there (resume)
+    store.append("results.csv", [cells, ...])          # whole lines, flushed and fsync'ed
+    store.write_manifest({...})                        # manifest.json: {"resolved": ..., ...}
+
+Rules, the same for every command:
+
+* --out is a directory, created if needed; a path that exists as a file is a UsageError
+  before any work.
+* While a command writes a directory it holds an exclusive lock on DIR/.lock
+  (`fcntl.flock`): a second command into the same directory exits 2 naming the holder
+  (pid, host, command, start). The operating system drops the lock when the holder dies,
+  so after a crash or `kill -9` a rerun takes it and resumes.
+* A directory whose manifest records other settings (`resolved`) is refused; one with a
+  table but no readable manifest too. Resume keeps the complete lines of each table (a
+  half-written last line is cut off), so a resumed run never repeats or loses a row.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import json
+import math
+import os
+import socket
+import time
+from pathlib import Path
+
+from .errors import UsageError
+from .output import command_line, write_json
+
+LOCK = ".lock"
+
+
+def cell(x) -> str:
+    """A CSV cell: true/false for flags, shortest round-trip repr for floats (nan, inf, -inf)."""
+    if isinstance(x, bool) or type(x).__name__ == "bool_":
+        return "true" if x else "false"
+    if isinstance(x, int) or (hasattr(x, "dtype") and x.dtype.kind in "iu"):
+        return str(int(x))
+    if isinstance(x, str):
+        return x
+    v = float(x)
+    return repr(v) if math.isfinite(v) else ("nan" if math.isnan(v) else ("inf" if v > 0 else "-inf"))
+
+
+def check_out(out) -> Path:
+    """--out as a directory path: UsageError when it, or its nearest existing ancestor, is not a directory."""
+    path = Path(out)
+    for p in (path, *path.parents):
+        if p.exists() or p.is_symlink():
+            if not p.is_dir():
+                what = "exists and is a file" if p == path else f"is below {p}, which is a file"
+                raise UsageError(f"--out {out}: {what}; --out names a directory (use a new path)")
+            break
+    return path
+
+
+def _same(a, b) -> bool:
+    norm = lambda x: json.loads(json.dumps(x, default=str))
+    return norm(a) == norm(b)
+
+
+class Store:
+    """An open, locked results directory (see the module docstring)."""
+
+    def __init__(self, path: Path, command: str, resolved, lock_fd: int, previous):
+        self.path, self.command, self.resolved = path, command, resolved
+        self._lock_fd = lock_fd
+        self.previous = previous        # the manifest found in the directory, or None
+
+    @classmethod
+    def open(cls, out, command: str, resolved=None) -> "Store":
+        """Lock `out` (created) for `command` ("sweep", ...); refuse another run's directory."""
+        path = check_out(out)
+        path.mkdir(parents=True, exist_ok=True)
+        fd = _lock(path, command)
+        try:
+            previous = None
+            man = path / "manifest.json"
+            if man.exists():
+                try:
+                    previous = json.loads(man.read_text())
+                except json.JSONDecodeError:
+                    previous = {}
+            return cls(path, command, resolved, fd, previous)
+        except BaseException:
+            os.close(fd)
+            raise
+
+    def same_run(self) -> bool:
+        """Whether the directory's manifest records this run's settings."""
+        return self.previous is not None and _same(self.previous.get("resolved"), self.resolved)
+
+    def table(self, name: str, header: list, keep: int | None = None) -> int:
+        """Open table `name` for appending: the number of complete data rows kept from an
+        identical earlier run (at most `keep` when given), 0 for a new table (header written).
+        A table of another run, or with another header, is a UsageError."""
+        f = self.path / name
+        if not f.exists() or f.stat().st_size == 0:
+            self._rewrite(f, [",".join(header)])
+            return 0
+        if self.previous is None:
+            raise UsageError(f"{self.path}: {name} without a readable manifest.json; use a new --out directory")
+        if not self.same_run():
+            raise UsageError(f"{self.path} holds a {self.command} run with other settings; "
+                             "use a new --out directory (or delete it)")
+        data = f.read_bytes()
+        lines = data[: data.rfind(b"\n") + 1].decode().splitlines()   # a half-written last line is dropped
+        if not lines or lines[0] != ",".join(header):
+            raise UsageError(f"{f}: its columns differ from this run's; use a new --out directory")
+        rows = lines[1:] if keep is None else lines[1: 1 + keep]
+        if data != ("\n".join([lines[0]] + rows) + "\n").encode():
+            self._rewrite(f, [lines[0]] + rows)
+        return len(rows)
+
+    def append(self, name: str, rows) -> None:
+        """Append whole lines (each row a list of values, or a ready string), then fsync."""
+        lines = [r if isinstance(r, str) else ",".join(cell(x) for x in r) for r in rows]
+        if not lines:
+            return
+        with open(self.path / name, "a") as f:
+            f.write("\n".join(lines) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+
+    def write_manifest(self, data: dict) -> dict:
+        """manifest.json: the command line, `resolved`, then `data` (written atomically)."""
+        resolved = {} if self.resolved is None else {"resolved": self.resolved}
+        manifest = {"command": command_line(), **resolved, **data}
+        write_json(self.path / "manifest.json", manifest)
+        return manifest
+
+    def close(self) -> None:
+        if self._lock_fd is not None:
+            os.close(self._lock_fd)          # releases the flock
+            self._lock_fd = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    @staticmethod
+    def _rewrite(f: Path, lines: list) -> None:
+        tmp = f.with_name(f.name + ".tmp")
+        with open(tmp, "w") as fh:
+            fh.write("\n".join(lines) + "\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+        tmp.replace(f)
+
+
+def _lock(path: Path, command: str) -> int:
+    """An exclusive flock on path/.lock, with the holder written in it; UsageError naming the holder."""
+    fd = os.open(path / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        try:
+            holder = json.loads(os.pread(fd, 4096, 0).decode() or "{}")
+        except (ValueError, OSError):
+            holder = {}
+        os.close(fd)
+        who = (f"'{holder.get('command', 'uvms')}' (pid {holder.get('pid', '?')} on {holder.get('host', '?')}, "
+               f"since {holder.get('since', '?')})")
+        raise UsageError(f"--out {path} is in use by {who}; wait for it to finish or use another --out") from None
+    info = {"command": command_line(), "pid": os.getpid(),
+            "host": socket.gethostname(), "since": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, json.dumps(info).encode(), 0)
+    return fd
