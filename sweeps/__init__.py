@@ -1,3 +1,3 @@
-"""The `uvms` commands (`sweeps.cli`) and their Python API (`sweeps.api`)."""
+"""The `uvms` commands (`sweeps.cli`) and their Python API (`from sweeps import api`).
 
-from . import api  # noqa: F401  (the public API of the notebooks and the README)
+Nothing is imported here, so that `python -m sweeps.cli` runs cli.py once."""

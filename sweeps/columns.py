@@ -44,6 +44,10 @@ def sat_columns(names) -> list:
 
 def unit(column: str) -> str:
     """The unit of one output column ('' when it has none to state)."""
+    if column == "paper_J8":
+        return "not stated by the paper"
+    if column.startswith("paper_"):                 # table1.csv: the paper's values of the same index
+        return unit(column[len("paper_"):])
     for suffix, extra in (("_mean", ""), ("_std", ""), ("_worst", ""), ("_q05", ""), ("_q50", ""), ("_q95", "")):
         if column.endswith(suffix) and column[: -len(suffix)] in UNITS:
             return UNITS[column[: -len(suffix)]]
@@ -58,12 +62,22 @@ def units_of(columns) -> dict:
     return {c: unit(c) for c in columns}
 
 
-def write_units(out: Path, files: dict) -> None:
+# uvms sweep's results.csv: a row aggregates the seeds of a gain set
+SWEEP_UNITS = {"diverged": "count of seeds", "settled": "count of seeds"}
+# uvms tune's history.csv: its loss is normalised (each J by its value at the starting gains)
+TUNE_UNITS = {"step": "index", "loss": "1 (tracking + penalty)",
+              "tracking": "1 (Σ_i w_i J_i / J_i at the starting gains, smooth J, mean over seeds)",
+              "penalty": "1 (stability hinge)", "diverged": "count of tuning seeds", "grad_norm": "1 (log-gain space)",
+              "skipped": "true/false", "time_s": "s", "rollouts": "count"}
+
+
+def write_units(out: Path, files: dict, overrides=None) -> None:
     """units.json in `out`: {file name: {column: unit}} for `files` {file name: columns}, merged
-    with what is there."""
+    with what is there; `overrides` {column: unit} win."""
     path = Path(out) / "units.json"
     data = json.loads(path.read_text()) if path.exists() else {}
-    data.update({name: units_of(cols) for name, cols in files.items()})
+    data.update({name: {**units_of(cols), **{c: u for c, u in (overrides or {}).items() if c in cols}}
+                 for name, cols in files.items()})
     path.write_text(json.dumps(data, indent=2, ensure_ascii=False) + "\n")
 
 

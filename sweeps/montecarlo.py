@@ -310,6 +310,7 @@ def run(args) -> int:
     import jax.numpy as jnp
     from uvms_jax import health, scenarios
     from .columns import TAIL, health_cells, sat_columns, settle_tolerance, write_units
+    from .gains import as_tables
     from .mission import CONTROLLERS, build
     from .output import model_info, run_info
     from .store import Store, check_out
@@ -328,7 +329,10 @@ def run(args) -> int:
         header = ["sample", "controller"] + value_columns(values) + J_NAMES + ["loss", "diverged", "failed"] + flags
         store.resolved = study.resolved(args, base)
         done = store.table("samples.csv", header)
-        manifest = {**model_info(args, base), "chunk": args.chunk, "settle_tolerance": settle_tolerance(),
+        gains = {c: as_tables({c: missions[c].gains.vehicle, "joints": missions[c].gains.joints})
+                 for c in study.controllers}
+        manifest = {**model_info(args, base), "gains": gains, "chunk": args.chunk,
+                    "settle_tolerance": settle_tolerance(),
                     **run_info(args), "complete": False}
         store.write_manifest(manifest)
         write_units(out, {"samples.csv": header})

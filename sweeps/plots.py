@@ -36,20 +36,29 @@ def _save(fig, path, dpi):
     _plt().close(fig)
 
 
-def _log_ticks(ax, axis="x"):
-    """Major ticks at 1, 2, 5 x 10^k (spans under 3 decades) or at decades, labelled
-    plainly ('%g'), minor ticks unlabelled: no crowded '2x10^3 3x10^3' labels."""
+def _log_ticks(ax, axis="x", integer=False):
+    """Readable ticks on a log or symlog axis (call after plotting): under one decade a few
+    evenly spaced values (integers if integer), under 3 decades 1, 2, 5 x 10^k, else the
+    decades; labelled plainly ('%g'), minor ticks unlabelled (no crowded '2x10^3 3x10^3')."""
     from matplotlib import ticker
     a = ax.xaxis if axis == "x" else ax.yaxis
-    lo, hi = ax.get_xlim() if axis == "x" else ax.get_ylim()
-    lo, hi = min(lo, hi), max(lo, hi)
-    span = np.log10(hi / lo) if lo > 0 and hi > lo else 1.0
-    subs = (1.0, 2.0, 5.0) if span < 3 else (1.0,)
-    a.set_major_locator(ticker.LogLocator(base=10, subs=subs, numticks=12))
+    lo, hi = sorted(ax.get_xlim() if axis == "x" else ax.get_ylim())
+    lt = a.get_transform().linthresh if a.get_scale() == "symlog" else None
+    if lo > 0 and hi > lo:
+        span = np.log10(hi / lo)
+    else:                                                   # symlog through 0: the linear part counts one
+        span = 1.0 + np.log10(max(abs(lo), abs(hi), lt or 1.0) / (lt or 1.0))
+    if span < 1:
+        major = ticker.MaxNLocator(nbins=4, integer=integer, min_n_ticks=2)
+    else:
+        subs = (1.0, 2.0, 5.0) if span < 3 else (1.0,)
+        major = (ticker.LogLocator(base=10, subs=subs, numticks=12) if lt is None else
+                 ticker.SymmetricalLogLocator(linthresh=lt, base=10, subs=subs))
+    a.set_major_locator(major)
     a.set_major_formatter(ticker.FuncFormatter(lambda v, _: f"{v:g}"))
-    a.set_minor_locator(ticker.LogLocator(base=10, subs=np.arange(2, 10), numticks=12))
+    if lt is None:
+        a.set_minor_locator(ticker.LogLocator(base=10, subs=np.arange(2, 10), numticks=12))
     a.set_minor_formatter(ticker.NullFormatter())
-
 
 def _legend_right(ax, **kw):
     """One legend, outside the axes on the right, vertically centred."""
@@ -136,7 +145,7 @@ def tip_path_fig(tip_p, ref, title):
     a2.set_xlabel("y [m] (east)"); a2.set_ylabel("x [m] (north)")
     a2.set_aspect("equal", adjustable="datalim")
     a2.grid(alpha=0.3)
-    a2.set_title("top view")
+    a2.set_title("top view (north up)")
     fig.suptitle(f"tip path: {title}")
     fig.legend(*a3.get_legend_handles_labels(), loc="outside lower center", ncol=3, fontsize=8)
     return fig
@@ -339,6 +348,7 @@ def loss_fig(history):
     ax.plot(k, [h["tracking"] for h in history], "--s", ms=ms, label="J terms")
     ax.plot(k, [h["penalty"] for h in history], ":^", ms=ms, label="stability penalty")
     ax.set_yscale("symlog", linthresh=1e-3)
+    _log_ticks(ax, "y")
     _step_axis(ax, k)
     ax.set_ylabel("tuning loss (smooth J)")
     _legend_right(ax)
@@ -376,16 +386,18 @@ def tune_history(out, history, certified):
 
 
 def baselines_fig(curves):
-    """Best tuning loss against rollouts (log axis) of each method, step curves with markers;
-    curves maps method -> (rollouts (n,), best loss (n,))."""
+    """Best tuning loss against rollouts (log axis) of each method, step curves with markers
+    (a method without a generation in the budget says so in the legend); curves maps
+    method -> (rollouts (n,), best loss (n,))."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.5, 3.5), layout="constrained")
     for name, (x, y) in curves.items():
-        ax.plot(x, y, "-o", ms=3, label=name, drawstyle="steps-post")
+        ax.plot(x, y, "-o", ms=3, label=name if len(x) else f"{name} (none within the budget)",
+                drawstyle="steps-post")
     ax.set_xlabel("rollouts")
     ax.set_ylabel("best tuning loss")
     ax.set_xscale("log")
-    _log_ticks(ax, "x")
+    _log_ticks(ax, "x", integer=True)
     ax.grid(alpha=0.3)
     _legend_right(ax)
     return fig

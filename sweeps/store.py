@@ -28,6 +28,8 @@ import socket
 import time
 from pathlib import Path
 
+import numpy as np
+
 from .errors import UsageError
 from .output import command_line, write_json
 
@@ -36,9 +38,9 @@ LOCK = ".lock"
 
 def cell(x) -> str:
     """A CSV cell: true/false for flags, shortest round-trip repr for floats (nan, inf, -inf)."""
-    if isinstance(x, bool) or type(x).__name__ == "bool_":
+    if isinstance(x, (bool, np.bool_)):
         return "true" if x else "false"
-    if isinstance(x, int) or (hasattr(x, "dtype") and x.dtype.kind in "iu"):
+    if isinstance(x, (int, np.integer)):
         return str(int(x))
     if isinstance(x, str):
         return x

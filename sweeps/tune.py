@@ -31,11 +31,10 @@ from pathlib import Path
 import numpy as np
 
 from .cli import CURRENT_MODELS, UsageError, current_model_flag, resolve_model
+from .columns import J_NAMES, MARGINS
 from .output import write_json
 
 HOLDOUT_OFFSET = 1_000_000       # held-out seeds: seed + HOLDOUT_OFFSET + i (never used in tuning)
-J_NAMES = [f"J{i}" for i in range(1, 9)]
-MARGINS = ["margin_1", "margin_2", "margin_3", "r_star"]
 # flags that a [tune] table may set, with their defaults (None: required elsewhere / computed)
 DEFAULTS = {
     "scenario": "S2", "controller": "proposed", "gains": None, "duration": None, "seeds": 8, "seed": 0,
@@ -318,6 +317,7 @@ def _loop(store, cfg, tuning, opt, data, theta0, l_ref, m0, dtype, say, manifest
     """The gradient loop with history.csv appended per step through the store, resumed from
     checkpoint.npz; returns (history rows, {"reason", "message"}, loop seconds)."""
     from tuning import baselines, gradient
+    from .columns import TUNE_UNITS, write_units
     state_path = store.path / "checkpoint.npz"
     resume = _resume(store, state_path)
     store.write_manifest(manifest)
@@ -327,6 +327,7 @@ def _loop(store, cfg, tuning, opt, data, theta0, l_ref, m0, dtype, say, manifest
     if not resume:
         (store.path / "history.csv").unlink(missing_ok=True)
     store.table("history.csv", header, keep=_state_step(state_path) if resume else 0)
+    write_units(store.path, {"history.csv": header}, TUNE_UNITS)
     history = _read_history(store.path / "history.csv")
     per_eval = baselines.rollouts_per_eval(tuning)
     step_fn = gradient.make_step(tuning, opt, cfg["mode"], cfg["checkpoint"])

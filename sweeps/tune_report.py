@@ -4,16 +4,15 @@ Pareto front. Files as listed in `sweeps/tune.py`."""
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 
 import numpy as np
 
+from .columns import J_NAMES
 from .output import write_json
 from .plots import baselines_figure, pareto_figure, tune_history
 
-J_NAMES = [f"J{i}" for i in range(1, 9)]
 plot_history = tune_history      # loss.png, margins.png; sweeps/tune.py imports it from here
 
 

@@ -61,7 +61,13 @@ def test_simulate_writes_outputs(capsys, tmp_path):
     assert met["J1"] == pytest.approx(np.sum(np.abs(traj["e_pose"][:, 0])) * 0.01, rel=1e-4)
     for fig in ("tracking.png", "errors_forces.png", "adaptive_parameters.png"):
         assert (tmp_path / fig).stat().st_size > 10_000
-    assert json.loads((tmp_path / "manifest.json").read_text())["versions"]["jax"]
+    man = json.loads((tmp_path / "manifest.json").read_text())
+    assert man["versions"]["jax"] and man["model_file"] == MODEL and man["preset"] is None
+    assert man["gains"]["proposed"]["K_s"] == [2000.0] * 6 and len(man["gains"]["joints"]["Kp_q"]) == 2
+    # health and units beside J: every key has its unit; flags are JSON booleans
+    assert met["diverged"] is False and isinstance(met["settled"], bool)
+    assert set(met["units"]) == set(met) - {"units"} and met["units"]["J8"] == "N s"
+    assert met["units"]["sat_Z"].startswith("1 (fraction") and 0 <= met["sat_Z"] <= 1
 
 
 UNC = "[uncertainty.init_pos]\nvalue = 0.1\n[uncertainty.noise_pos]\nvalue = 0.01\n"
@@ -220,7 +226,9 @@ def test_simulate_s3_with_gains_file_writes_metrics_and_figures(capsys, tmp_path
                      str(gains), "--duration", "0.3", "--out", str(tmp_path), "--quiet")
     assert rc == 0, err
     met = json.loads((tmp_path / "metrics.json").read_text())
-    assert set(met) == {f"J{i}" for i in range(1, 9)} | {"loss", "diverged"} and met["diverged"] is False
+    flags = {"loss", "diverged", "settled", "tail_pos_error", "tail_att_error", "units"}
+    sat = {f"sat_{a}" for a in ("X", "Y", "Z", "K", "M", "N", "q1", "q2")}
+    assert set(met) == {f"J{i}" for i in range(1, 9)} | flags | sat and met["diverged"] is False
     assert all(np.isfinite(met[f"J{i}"]) for i in range(1, 9))
     for fig in ("tracking.png", "errors_forces.png", "tip_path.png"):
         assert (tmp_path / fig).stat().st_size > 10_000

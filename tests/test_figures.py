@@ -230,6 +230,7 @@ def test_simulate_figures_writes_the_files(tmp_path, monkeypatch, saved):
     assert [_units(a.get_ylabel()) for a in _plain(saved["errors_forces.png"])] == [["m"], ["deg"], ["N"], ["N·m"]]
     assert len(_plain(saved["tip_path.png"])) == 1                      # the top view beside the 3-D one
     mission = NS(model=NS(name="m"), scenario=NS(kind="vehicle"))
+    monkeypatch.setattr(plots, "_save", lambda fig, path, dpi: plt.close(fig))            # names only
     assert plots.simulate_figures(tmp_path / ".", tr, mission, None, NS(scenario="S2", controller="pid")) == \
         ["tracking.png", "errors_forces.png"]
 
@@ -252,6 +253,13 @@ def test_sweep_heat_map_has_colorbar():
     assert name == "heatmap_loss.png"
     check_all(fig)
     assert any(_is_cbar(a) for a in fig.axes)
+    # the log axis (1.5 decades) reads: >= 3 labelled ticks in view, plain numbers
+    ax = _plain(fig)[0]
+    lo, hi = ax.get_xlim()
+    shown = [t.get_text() for minor in (False, True)
+             for t, x in zip(ax.xaxis.get_ticklabels(minor=minor), ax.xaxis.get_ticklocs(minor=minor))
+             if t.get_text() and lo <= x <= hi]
+    assert len(shown) >= 3 and all(float(x) > 0 for x in shown), shown
 
 
 def test_parallel_coordinates_thin_lines_and_colorbar():

@@ -115,7 +115,7 @@ def test_current_model_reaches_the_missions(capsys, tmp_path):
     assert json.loads((tmp_path / "relative" / "manifest.json").read_text())["resolved"]["current_model"] == "relative"
     assert J1["relative"] != J1["fossen"]
     rc, _, err = run(capsys, "montecarlo", *flags, "--out", str(tmp_path / "relative"))
-    assert rc == 2 and "different Monte Carlo run" in err
+    assert rc == 2 and "other settings" in err
 
 
 @pytest.mark.parametrize("flags, needle", [
@@ -207,4 +207,34 @@ def test_montecarlo_resumes_after_interruption(capsys, tmp_path):
     assert (part / "samples.csv").read_text() == full
     # a different run into the same directory is refused
     rc, _, err = run(capsys, *argv[:-1], "--seed", "9", "--quiet", "--out", str(part))
-    assert rc == 2 and "different Monte Carlo run" in err
+    assert rc == 2 and "other settings" in err
+
+
+def test_two_runs_into_one_out_one_refused_one_complete(capsys, tmp_path):
+    """A child `uvms montecarlo` holds --out; the same command started beside it exits 2 with
+    one line naming the holder, and the child completes with exactly one row per sample and
+    controller (its own compilation cache)."""
+    import os
+    import subprocess
+    import sys
+    import time
+    root = Path(__file__).resolve().parents[1]
+    out = tmp_path / "shared"
+    argv = ["montecarlo", *MC_FLAGS, "--controllers", "proposed,smc", "--out", str(out)]
+    env = {k: v for k, v in os.environ.items() if k != "UVMS_NO_CACHE"}
+    env.update(JAX_COMPILATION_CACHE_DIR=str(tmp_path / "cache"), PYTHONPATH=str(root))
+    child = subprocess.Popen([sys.executable, "-m", "sweeps.cli", *argv], env=env, cwd=root,
+                             stderr=subprocess.PIPE, text=True)
+    try:
+        t0 = time.time()
+        while not ((out / ".lock").exists() and str(child.pid) in (out / ".lock").read_text()):
+            assert child.poll() is None and time.time() - t0 < 120, "the child never took the lock"
+            time.sleep(0.05)
+        rc, _, err = run(capsys, *argv)
+        assert rc == 2 and len(err.strip().splitlines()) == 1 and f"pid {child.pid}" in err, err
+        assert child.wait(timeout=300) == 0, child.stderr.read()
+    finally:
+        child.kill()
+    _, rows = _rows(out / "samples.csv")
+    assert sorted((r["controller"], r["sample"]) for r in rows) == sorted(
+        (c, str(i)) for c in ("proposed", "smc") for i in range(3))

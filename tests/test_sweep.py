@@ -4,6 +4,7 @@ interruption (truncation and a real kill -9), and the sharded path on 2 host dev
 Tiny missions (0.1 s of S2, proposed controller, 5 gain sets x 2 seeds) keep it cheap;
 the subprocess runs share a persistent compilation cache."""
 
+import json
 import os
 import signal
 import subprocess
@@ -150,16 +151,24 @@ def test_chunks_one_program_padding_and_stats(full_run):
     assert traces == 1                               # 3 chunks, one trace / compile
     lines = _csv_rows(d / "full" / "results.csv")
     assert len(lines) == 6 and lines[0].startswith("K_s,J1_mean,")
-    assert lines[0].split(",")[-5:] == ["diverged", "margin_1", "margin_2", "margin_3", "r_star"]
-    assert (d / "full" / "scatter_loss.png").exists() and (d / "full" / "manifest.json").exists()
+    cols = lines[0].split(",")
+    assert cols[cols.index("diverged"):] == (["diverged", "settled"] + [f"sat_{a}_mean" for a in
+                                             ("X", "Y", "Z", "K", "M", "N", "q1", "q2")]
+                                             + ["margin_1", "margin_2", "margin_3", "r_star"])
+    assert (d / "full" / "scatter_loss.png").exists()
+    # the design asks for 2 seeds but has no [sweep.disturbance]: they could not differ, so 1 ran
+    man = json.loads((d / "full" / "manifest.json").read_text())
+    assert man["seeds"] == 1 and man["resolved"]["disturbance_seeds"] == [0]
+    assert man["model_file"] == MODEL and man["settle_tolerance"]["position_m"] > 0
+    units = json.loads((d / "full" / "units.json").read_text())["results.csv"]
+    assert list(units) == cols and units["J7_mean"] == "m" and units["J8_worst"] == "N s"
     # the same compiled program from row 1 on: chunks [1,2], [3,4] (no padding) give the same
     # rows as [0,1], [2,3], [4,pad] did -> padding and chunk position do not change a row
     m = build(uvms_jax.load_model_file(MODEL), "S2", "proposed", None, 0.1, jnp.float32)
     table = np.array([[500.0], [1000.0], [2000.0], [4000.0], [8000.0]])
     before = batch.TRACES["count"]
-    rows = [r for _, rs in batch.evaluate(m, table, ["K_s"], 2, 2, start=1) for r in rs]
+    rows = [r for _, rs in batch.evaluate(m, table, ["K_s"], 1, 2, start=1) for r in rs]
     assert batch.TRACES["count"] == before
-    cols = lines[0].split(",")
     full = [dict(zip(cols, map(float, l.split(",")))) for l in lines[2:]]
     for a, b in zip(rows, full):
         for c in cols:
@@ -227,8 +236,8 @@ def test_kill_resume_and_sharded(full_run, tmp_path):
     assert len(a) == len(ref_in) == 6 and a[0] == ref_in[0]
     np.testing.assert_allclose(np.array([l.split(",") for l in a[1:]], float),
                                np.array([l.split(",") for l in ref_in[1:]], float), rtol=1e-6)
-    # kill -9 after the first chunk reached results.csv (chunks slowed to 1.5 s each)
-    p = subprocess.Popen(_cmd(design, killed), env=_env(tmp_path, devices, throttle=1.5))
+    # kill -9 after the first chunk reached results.csv (chunks slowed to 6 s each, time for a second sweep to be refused)
+    p = subprocess.Popen(_cmd(design, killed), env=_env(tmp_path, devices, throttle=6.0))
     try:
         t0 = time.time()
         while time.time() - t0 < 240:
@@ -237,6 +246,11 @@ def test_kill_resume_and_sharded(full_run, tmp_path):
                 break
             assert p.poll() is None, "finished before it could be killed"
             time.sleep(0.05)
+        # a second sweep into the directory in use: exit 2, one line naming the holder, no row written
+        second = subprocess.run(_cmd(design, killed), env=_env(tmp_path, devices), capture_output=True,
+                                text=True, timeout=120)
+        assert second.returncode == 2 and f"pid {p.pid}" in second.stderr, second.stderr
+        assert len(second.stderr.strip().splitlines()) == 1
         os.kill(p.pid, signal.SIGKILL)
     finally:
         p.wait(timeout=30)
@@ -274,7 +288,10 @@ def test_disturbance_table_makes_seeds_differ(tmp_path, capsys):
     text = DESIGN.replace("values = [500, 1000, 2000, 4000, 8000]", "values = [1000, 2000]") + \
         "[sweep.disturbance]\ncurrent_scale = 0.3\nnoise_pos = 0.01\n"
     (tmp_path / "d.toml").write_text(text)
-    assert main(["sweep", str(tmp_path / "d.toml"), "--out", str(tmp_path / "o")] + FLAGS) == 0
+    capsys.readouterr()
+    assert main(["sweep", str(tmp_path / "d.toml"), "--out", str(tmp_path / "o")] + FLAGS[:-1]) == 0
+    err = capsys.readouterr().err            # progress: compiling first, then the run's own rate and ETA
+    assert "warning" not in err and err.index("compiling") < err.index("compiled in") < err.index("chunk 1/1")
     lines = _csv_rows(tmp_path / "o" / "results.csv")
     header = lines[0].split(",")
     rows = [dict(zip(header, l.split(","))) for l in lines[1:]]

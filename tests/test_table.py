@@ -2,6 +2,7 @@
 β choice reads the lanes, and the command writes its outputs (two-link test model)."""
 
 import csv
+import json
 from pathlib import Path
 
 import jax.numpy as jnp
@@ -83,8 +84,13 @@ def test_table_command_writes_csv_and_markdown(capsys, tmp_path, job_results):
     for r in rows:
         key = (r["scenario"], r["controller"], beta if r["controller"] == "proposed" else None)
         np.testing.assert_allclose([float(r[f"J{i}"]) for i in range(1, 9)], lanes[key][0], rtol=1e-5)
-        assert r["diverged"] == "false"
+        assert r["diverged"] == "false" and r["settled"] in ("true", "false")
+        assert r["paper_J1"] == (f"{table.PAPER[(r['scenario'], r['controller'])][0]:.6g}")
+    units = json.loads((tmp_path / "units.json").read_text())["table1.csv"]
+    assert list(units) == list(rows[0]) and units["paper_J1"] == units["J1"] == "m s"
+    assert units["paper_J8"] == "not stated by the paper"
     md = (tmp_path / "table1.md").read_text()
+    assert "| diverged | settled | saturated |" in md
     assert "## S3" in md and "current model fossen" in md
     # every column where our best is not the paper's names its measured loops
     n_wrong = md.count("✘")

@@ -158,6 +158,31 @@ def loop():
     return tun, opt, gradient.make_step(tun, opt, "forward"), m0
 
 
+def test_time_limit_counts_the_steps_after_the_first_and_says_so(loop):
+    """The first step compiles and is not counted: a zero limit still runs it and stops after
+    it, on the time limit."""
+    tun, opt, step, m0 = loop
+    recs = list(gradient.run(tun, opt, step, tun.space.theta0, tun.data(), tun.objective.weights, np.ones(1), m0,
+                             steps=6, patience=100, time_limit=0.0, dtype=jnp.float64))
+    assert [r["stop"] for r in recs] == ["time_limit"]
+
+
+def test_gains_files_carry_the_precision_of_the_gains(tmp_path):
+    """float32 gains are written as their shortest float32 decimal (2000.0002, not
+    2000.000244140625) and read back to the same float32; float64 ones exactly."""
+    from sweeps.gains import write_gains_file
+    from uvms_jax.controllers import pid
+    g32 = dataclasses.replace(pid.paper_gains(), K1=jnp.full(6, 2000.0002, jnp.float32))
+    write_gains_file(tmp_path / "g.toml", {"pid": g32})
+    text = (tmp_path / "g.toml").read_text()
+    assert "K1 = [2000.0002, 2000.0002" in text and "2000.000244" not in text
+    back = read_gains_file(tmp_path / "g.toml", 2)["pid"]
+    assert np.array_equal(np.asarray(back.K1, np.float32), np.asarray(g32.K1))
+    g64 = dataclasses.replace(pid.paper_gains(), K1=jnp.full(6, 0.1 + 0.2, jnp.float64))
+    write_gains_file(tmp_path / "h.toml", {"pid": g64})
+    assert float(np.asarray(read_gains_file(tmp_path / "h.toml", 2)["pid"].K1)[0]) == 0.1 + 0.2
+
+
 def test_loop_descends_and_resumes_exactly(loop, tmp_path):
     tun, opt, step, m0 = loop
     kw = dict(steps=6, patience=100, dtype=jnp.float64)
@@ -216,6 +241,8 @@ def test_cli_tune_writes_readable_outputs(capsys, tmp_path):
     rep = json.loads((out / "report.json").read_text())
     s2 = rep["scenarios"]["S2"]
     assert set(s2) == {"initial", "tuned", "loss_change"} and rep["rollouts"] == 3 * 2
+    assert rep["stopped"]["reason"] == "steps" and "after 3 steps" in rep["stopped"]["message"]
+    assert "stopped: reached --steps after 3 steps" in so
     tables = read_gains_file(out / "gains.toml", 2)
     assert set(tables) == {"proposed", "joints"}
     np.testing.assert_allclose(np.asarray(tables["proposed"].K_s), rep["tuned_gains"]["K_s"])
