@@ -101,10 +101,10 @@ def run(args) -> int:
     import jax.numpy as jnp
     from uvms_jax import health, scenarios
     from . import batch
-    from .columns import SWEEP_UNITS, write_units
-    from .mission import build
+    from .columns import SWEEP_UNITS, settle_tolerance, write_units
     from .gains import as_tables
-    from .output import device, model_info, versions
+    from .mission import build
+    from .output import model_info, run_info
     from .store import Store, check_out
     t_start = time.perf_counter()
     say = (lambda s: None) if args.quiet else (lambda s: print(s, file=sys.stderr, flush=True))
@@ -124,13 +124,11 @@ def run(args) -> int:
         done = store.table("results.csv", header)
         if done > N:
             raise UsageError(f"{store.path / 'results.csv'}: more rows than the design has; use a new --out")
-        from .columns import settle_tolerance
         manifest = {"design_file": str(args.design), "seeds": seeds, "chunk": chunk, **model_info(args, model),
                     "gains": as_tables({design.controller: mission.gains.vehicle, "joints": mission.gains.joints}),
                     "gains_note": "the gains of every set but the swept columns",
-                    "settle_tolerance": settle_tolerance(), "versions": versions(), "device": device(),
-                    "devices": jax.device_count(), "resumed_from_row": done,
-                    "time": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+                    "settle_tolerance": settle_tolerance(), "devices": jax.device_count(),
+                    "resumed_from_row": done, **run_info(args)}
         store.write_manifest(manifest)
         write_units(store.path, {"results.csv": header}, SWEEP_UNITS)
         K = math.ceil((N - done) / chunk)

@@ -41,10 +41,14 @@ def test_a_lane_equals_the_mission_run_alone(job_results, scn, ctrl):
     gives the J's of its mission compiled on its own (S3: the planner and the tip metrics)."""
     model, _, lanes = job_results
     m = mission.build(model, scn, ctrl, None, DURATION, jnp.float32)
-    J_alone = np.asarray(mission.run(m, record=False)[0], float)
-    J_lane, diverged = lanes[(scn, ctrl, 0.0 if ctrl == "proposed" else None)]
+    J_alone, carry, _ = mission.run(m, record=False)
+    J_lane, diverged, h_lane = lanes[(scn, ctrl, 0.0 if ctrl == "proposed" else None)]
     assert not diverged
-    np.testing.assert_allclose(J_lane, J_alone, rtol=2e-5, atol=1e-7)
+    np.testing.assert_allclose(J_lane, np.asarray(J_alone, float), rtol=2e-5, atol=1e-7)
+    # the health accumulator too: saturated periods (±1 at a limit crossing), tail errors
+    h = np.asarray(carry.health, float)
+    assert np.abs(h_lane[:-2] - h[:-2]).max() <= 1
+    np.testing.assert_allclose(h_lane[-2:], h[-2:], rtol=2e-5, atol=1e-7)
 
 
 def test_beta_lanes_differ_and_the_choice_minimises_the_score(job_results):
