@@ -102,7 +102,11 @@ def main():
             lo, co, rate = 0.0, first - run, 1024 * mis.scenario.steps / run
         elif name == "grad":
             from sweeps.batch import draws
-            from sweeps.tune import disturbance_spec
+            try:                                     # older commits kept it in sweeps.tune
+                from sweeps.tune import disturbance_spec
+            except ImportError:
+                from sweeps.montecarlo import disturbance_spec as _spec
+                disturbance_spec = lambda path: _spec(path, "compile_cost")     # noqa: E731
             from tuning import gradient
             from tuning.objective import Objective, Tuning, margins_of, problem_from_mission
             from tuning.params import GainOption, GainSpace

@@ -176,6 +176,28 @@ def _default_out(command: str, args):
     return None                                   # sweep: --out is required
 
 
+@contextlib.contextmanager
+def _keep_matplotlib_backend():
+    """The commands draw their figures on matplotlib's Agg backend; give pyplot back the
+    caller's backend and rcParams afterwards (a notebook's inline figures keep showing)."""
+    plt = sys.modules.get("matplotlib.pyplot")
+    if plt is None:
+        yield
+        return
+    import matplotlib
+    before = plt.get_backend()
+    with matplotlib.rc_context():
+        try:
+            yield
+        finally:
+            if plt.get_backend() != before:
+                ip = sys.modules["IPython"].get_ipython() if "IPython" in sys.modules else None
+                if ip is not None and "inline" in before:
+                    ip.run_line_magic("matplotlib", "inline")     # also its figure formatters
+                else:
+                    plt.switch_backend(before)
+
+
 def _call(command: str, *positional, **flags):
     """Run `uvms command ...` in process; returns (out Path, argv). CommandError on a
     non-zero exit (KeyboardInterrupt on 130)."""
@@ -190,7 +212,7 @@ def _call(command: str, *positional, **flags):
         if default is not None:
             args_ += ["--out", default]
     tee = _Tee(sys.stderr)
-    with contextlib.redirect_stderr(tee):
+    with contextlib.redirect_stderr(tee), _keep_matplotlib_backend():
         rc = cli.main(args_)
     if rc == 130:
         raise KeyboardInterrupt

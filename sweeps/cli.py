@@ -195,8 +195,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "DIR/<model>.urdf (DIR is created, as for every command); an --out ending in\n"
                                    ".urdf is the file itself.",
                        epilog="Example (a preset as URDF, then a mission on it):\n"
-                              "  uvms export-urdf --preset bluerov2_heavy_alpha5 --out runs/urdf\n"
-                              "  uvms simulate --model runs/urdf/bluerov2_heavy_alpha5.urdf --scenario S1 "
+                              "  uvms export-urdf --preset phoenix_smart3s --out runs/urdf\n"
+                              "  uvms simulate --model runs/urdf/phoenix_smart3s.urdf --scenario S1 "
                               "--duration 2 --out runs/example-urdf\n\n"
                               "URDF format: docs/formats.md#urdf")
     _common(e)

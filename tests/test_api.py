@@ -86,3 +86,19 @@ def test_read_csv_keeps_every_column(tmp_path):
     p = tmp_path / "r.csv"
     p.write_text("scenario,J1,n,diverged,new_column\nS2,0.5,3,false,abc\n")
     assert api.read_csv(p) == [{"scenario": "S2", "J1": 0.5, "n": 3, "diverged": False, "new_column": "abc"}]
+
+
+def test_commands_leave_the_callers_matplotlib_backend():
+    import matplotlib
+    import matplotlib.pyplot as plt
+    before = plt.get_backend()
+    with matplotlib.rc_context():
+        try:
+            plt.switch_backend("svg")
+            matplotlib.rcParams["figure.dpi"] = 55
+            with api._keep_matplotlib_backend():
+                matplotlib.use("Agg")                    # as sweeps.plots does
+                matplotlib.rcParams["figure.dpi"] = 123
+            assert plt.get_backend() == "svg" and matplotlib.rcParams["figure.dpi"] == 55
+        finally:
+            plt.switch_backend(before)

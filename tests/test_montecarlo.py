@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import uvms_jax as u
+from conftest import check_golden
 from sweeps.cli import main
 from sweeps.montecarlo import DEFAULT_FAILURE, draw_model_values, perturb
 
@@ -66,6 +67,7 @@ def test_montecarlo_two_controllers_same_draws(capsys, two_controllers, tmp_path
     for k in [f"J{i}" for i in range(1, 9)] + ["loss"]:
         assert set(s[k]) == {"mean", "std", "q05", "q50", "q95", "worst"}
     assert s["samples"] == 3 and set(s["by_controller"]) == {"proposed", "smc"}
+    check_golden("samples.csv", two_controllers / "samples.csv")     # byte for byte, across refactorings
     header, rows = _rows(two_controllers / "samples.csv")
     assert len(rows) == 2 * 3 and header[2:2 + len(VALUES)] == VALUES
     # the failure rate is the fraction of samples that diverged or broke a threshold (J7 > 2)

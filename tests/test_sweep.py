@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import check_golden
 from sweeps.cli import main
 from sweeps.design import parse_text
 
@@ -149,6 +150,7 @@ def test_chunks_one_program_padding_and_stats(full_run):
     import uvms_jax
     d, traces = full_run
     assert traces == 1                               # 3 chunks, one trace / compile
+    check_golden("results.csv", d / "full" / "results.csv")         # byte for byte, across refactorings
     lines = _csv_rows(d / "full" / "results.csv")
     assert len(lines) == 6 and lines[0].startswith("K_s,J1_mean,")
     cols = lines[0].split(",")

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 import uvms_jax as U
+from conftest import check_golden
 from sweeps.batch import draws
 from sweeps.cli import main
 from sweeps.gains import read_gains_file
@@ -243,6 +244,8 @@ def test_cli_tune_writes_readable_outputs(capsys, tmp_path):
     assert set(s2) == {"initial", "tuned", "loss_change"} and rep["rollouts"] == 3 * 2
     assert rep["stopped"]["reason"] == "steps" and "after 3 steps" in rep["stopped"]["message"]
     assert "stopped: reached --steps after 3 steps" in so
+    check_golden("gains.toml", out / "gains.toml")                  # byte for byte, across refactorings
+    check_golden("history.csv", out / "history.csv", drop_columns=("time_s",))
     tables = read_gains_file(out / "gains.toml", 2)
     assert set(tables) == {"proposed", "joints"}
     np.testing.assert_allclose(np.asarray(tables["proposed"].K_s), rep["tuned_gains"]["K_s"])
