@@ -58,8 +58,8 @@ def main():
     jax.config.update("jax_enable_compilation_cache", False)
     import jax.numpy as jnp
     import uvms_jax as U
-    from sweeps import bench
-    from sweeps.mission import build, runner
+    from sweeps.commands import bench
+    from sweeps.engine.mission import build, runner
 
     f32 = jnp.float32
     model = U.load_preset()
@@ -81,7 +81,7 @@ def main():
                                       mis.planner_params, None), a.repeats)
             rate = mis.scenario.steps / run
         elif name == "table":
-            from sweeps import table
+            from sweeps.commands import table
             job = table.Job.make(model, ("S1", "S2", "S3"), ("pid", "smc", "robust", "proposed"),
                                  [0.0, 0.001, 0.01, 0.1], None, a.duration, f32)
             fn, args = job.program(), job.arguments()
@@ -89,7 +89,7 @@ def main():
             rate = job.n_lanes * job.steps / run
         elif name == "sweep":                  # the sweep engine: 256 gain sets x 4 seeds, S2, 10 s
             import numpy as np
-            from sweeps import batch as B
+            from sweeps.engine import batch as B
             mis = build(model, "S2", "proposed", None, 10.0, f32)
             k_s = np.asarray(mis.gains.vehicle.K_s)[0]
             rows = np.linspace(0.5, 2.0, 256)[:, None] * k_s
@@ -101,11 +101,11 @@ def main():
             run = time.perf_counter() - t0
             lo, co, rate = 0.0, first - run, 1024 * mis.scenario.steps / run
         elif name == "grad":
-            from sweeps.batch import draws
-            try:                                     # older commits kept it in sweeps.tune
-                from sweeps.tune import disturbance_spec
+            from sweeps.engine.batch import draws
+            try:                                     # older commits kept it in sweeps.commands.tune
+                from sweeps.commands.tune import disturbance_spec
             except ImportError:
-                from sweeps.montecarlo import disturbance_spec as _spec
+                from sweeps.config.uncertainty import disturbance_spec as _spec
                 disturbance_spec = lambda path: _spec(path, "compile_cost")     # noqa: E731
             from tuning import gradient
             from tuning.objective import Objective, Tuning, margins_of, problem_from_mission

@@ -37,9 +37,9 @@ def main():
     import jax.numpy as jnp
     import numpy as np
     import uvms_jax as U
-    from sweeps.batch import draws
-    from sweeps.mission import build
-    from sweeps.tune import disturbance_spec
+    from sweeps.engine.batch import draws
+    from sweeps.engine.mission import build
+    from sweeps.commands.tune import disturbance_spec
     from tuning import gradient
     from tuning.objective import Objective, Tuning, margins_of, problem_from_mission
     from tuning.params import GainOption, GainSpace

@@ -1,6 +1,6 @@
 """The commands from Python: the public API of the notebooks and the README.
 
-    m = api.mission(scenario="S2", controller="proposed", duration=20)   # a sweeps.mission.Mission
+    m = api.mission(scenario="S2", controller="proposed", duration=20)   # a sweeps.engine.mission.Mission
     J, diverged, traj = api.run(m)                   # J (8,) numpy; traj: numpy Trajectory (T, ...)
     t = api.table(scenarios="S2", out="runs/t")      # t.out, t.rows (table1.csv as dicts)
 
@@ -28,7 +28,7 @@ import sys
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from .cli import UsageError
+from .errors import UsageError
 
 __all__ = ["CommandError", "RunResult", "SimulateResult", "TableResult", "SweepResult", "MonteCarloResult",
            "TuneResult", "argv", "mission", "run", "simulate", "table", "sweep", "montecarlo", "tune"]
@@ -48,10 +48,10 @@ class CommandError(UsageError):
 def _start(no_cache: bool = False, x64: bool = False):
     """As `uvms` does before its first compile: one host device per core (only effective
     before JAX starts), the persistent compilation cache, float64 on request."""
-    from .devices import configure_host_devices
+    from .engine.devices import configure_host_devices
     configure_host_devices()
     import jax
-    from .cache import configure
+    from .engine.cache import configure
     configure(no_cache)
     if x64:
         jax.config.update("jax_enable_x64", True)
@@ -59,7 +59,7 @@ def _start(no_cache: bool = False, x64: bool = False):
 
 def mission(preset=None, model=None, scenario="S2", controller="proposed", gains=None, duration=None,
             current_model=None, x64=False, hydro=None, no_cache=False):
-    """The `sweeps.mission.Mission` that `uvms simulate` runs with these flags: the model
+    """The `sweeps.engine.mission.Mission` that `uvms simulate` runs with these flags: the model
     (`preset` name, or `model` a TOML/URDF file path (+ `hydro` for a URDF) or a
     `uvms_jax.Model`), the scenario S1|S2|S3, the controller proposed|pid|smc|robust with
     the paper's gains or those of `gains` (a gains TOML path), `duration` [s],
@@ -67,8 +67,8 @@ def mission(preset=None, model=None, scenario="S2", controller="proposed", gains
     _start(no_cache, x64)
     import jax.numpy as jnp
     import uvms_jax
-    from . import cli
-    from .mission import build
+    from .config.models import resolve_model
+    from .engine.mission import build
     if isinstance(model, uvms_jax.Model):
         if preset is not None:
             raise UsageError("give preset or model, not both")
@@ -77,7 +77,7 @@ def mission(preset=None, model=None, scenario="S2", controller="proposed", gains
         names = argparse.Namespace(preset=preset, model=None if model is None else str(model),
                                    hydro=None if hydro is None else str(hydro))
         try:
-            resolved = cli.resolve_model(names)
+            resolved = resolve_model(names)
         except uvms_jax.ModelError as e:
             raise UsageError(str(e)) from None
     if duration is not None and not (math.isfinite(float(duration)) and float(duration) > 0):
@@ -103,12 +103,12 @@ def run(mission, record=True, seed=None, uncertainty=None) -> RunResult:
     import jax
     import numpy as np
     from uvms_jax import scenarios
-    from .mission import run as run_mission
+    from .engine.mission import run as run_mission
     if seed is not None and uncertainty is None:
         raise UsageError("seed needs uncertainty: without spreads every seed is the same (deterministic) mission")
     spec = uncertainty
     if uncertainty is not None and not isinstance(uncertainty, scenarios.DisturbanceSpec):
-        from .montecarlo import disturbance_spec
+        from .config.uncertainty import disturbance_spec
         spec = disturbance_spec(str(uncertainty), "api.run")
     dist = scenarios.draw(mission.scenario, jax.random.PRNGKey(0 if seed is None else int(seed)), spec)
     J, carry, traj = run_mission(mission, record=record, dist=dist)
@@ -170,7 +170,7 @@ def _default_out(command: str, args):
     if command == "montecarlo":
         return "runs/montecarlo"
     if command == "tune":
-        from .tune import resolve
+        from .commands.tune import resolve
         cfg = resolve(args)                       # UsageError: reported by the command itself
         return f"runs/tune-{'-'.join(cfg['scenarios'])}-{cfg['controller']}"
     return None                                   # sweep: --out is required

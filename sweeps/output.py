@@ -10,6 +10,8 @@ import time
 from importlib import metadata
 from pathlib import Path
 
+from .errors import UsageError
+
 
 _ARGV: list = []
 
@@ -40,9 +42,20 @@ def device() -> str:
     return f"{d.platform}:{getattr(d, 'device_kind', '')} x{jax.device_count()}"
 
 
+def check_out(out) -> Path:
+    """--out as a directory path: UsageError when it, or its nearest existing ancestor, is not a directory."""
+    path = Path(out)
+    for p in (path, *path.parents):
+        if p.exists() or p.is_symlink():
+            if not p.is_dir():
+                what = "exists and is a file" if p == path else f"is below {p}, which is a file"
+                raise UsageError(f"--out {out}: {what}; --out names a directory (use a new path)")
+            break
+    return path
+
+
 def out_dir(args, default: str) -> Path:
     """--out (or `default`) as a created directory; UsageError when it exists as a file."""
-    from .store import check_out
     path = check_out(args.out or default)
     path.mkdir(parents=True, exist_ok=True)
     return path

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import UsageError
-from .output import command_line, write_json
+from .output import check_out, command_line, write_json  # noqa: F401  (check_out: re-exported)
 
 LOCK = ".lock"
 
@@ -48,15 +48,13 @@ def cell(x) -> str:
     return repr(v) if math.isfinite(v) else ("nan" if math.isnan(v) else ("inf" if v > 0 else "-inf"))
 
 
-def check_out(out) -> Path:
-    """--out as a directory path: UsageError when it, or its nearest existing ancestor, is not a directory."""
+def process_out(out) -> Path:
+    """--out, or on a process > 0 of a distributed run (`jax.distributed`) a scratch folder
+    below it: every process computes every row (fetch gathers them), process 0 owns --out."""
+    import jax
     path = Path(out)
-    for p in (path, *path.parents):
-        if p.exists() or p.is_symlink():
-            if not p.is_dir():
-                what = "exists and is a file" if p == path else f"is below {p}, which is a file"
-                raise UsageError(f"--out {out}: {what}; --out names a directory (use a new path)")
-            break
+    if jax.process_count() > 1 and jax.process_index() > 0:
+        path = path / f".process-{jax.process_index()}"
     return path
 
 

@@ -7,7 +7,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sweeps import api, cli
+from sweeps import api
+
+from sweeps import cli
 
 
 @pytest.mark.parametrize("command, flags, expected", [

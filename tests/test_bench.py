@@ -18,7 +18,7 @@ import pinocchio  # noqa: F401  (in the [test] extra: a missing install fails, n
 import pytest
 
 import uvms_jax as u
-from sweeps import bench
+from sweeps.commands import bench
 from sweeps.cli import build_parser, main
 
 MODEL = str(Path(__file__).parent / "models" / "phoenix_2link.toml")
@@ -35,7 +35,7 @@ def _jax_steps(model, s, tau, current, method, substeps, steps):
 
 @pytest.mark.parametrize("method", ["rk2", "rk4", "euler"])
 def test_baseline_steps_like_the_jax_integrator(method):
-    from sweeps.baseline import NumpyPinocchioPlant
+    from sweeps.engine.baseline import NumpyPinocchioPlant
     model = u.load_model_file(MODEL)
     plant = NumpyPinocchioPlant(model)
     x, s = bench.baseline_state(model)
@@ -56,7 +56,7 @@ def test_baseline_steps_like_the_jax_integrator(method):
 def test_baseline_includes_the_froude_krylov_force():
     # a still, neutrally placed body in water accelerating at a_c: the baseline's ζ̇ changes by
     # M⁻¹ Σ J_iᵀ (ρ V_i [a_ci; r_b,i × a_ci] + M_A,i a_flow,i) between current models
-    from sweeps.baseline import NumpyPinocchioPlant
+    from sweeps.engine.baseline import NumpyPinocchioPlant
     model = u.load_model_file(MODEL)
     plant = NumpyPinocchioPlant(model)
     x, _ = bench.baseline_state(model)
@@ -96,8 +96,8 @@ def test_bench_help_states_its_defaults():
 
 
 def test_closed_loop_seeds_are_distinct_draws():
-    from sweeps import batch
-    from sweeps.mission import build
+    from sweeps.engine import batch
+    from sweeps.engine.mission import build
     m = build(u.load_model_file(MODEL), "S2", "proposed", None, 1.0, jnp.float32)
     d = batch.draws(m, 4, 0, bench.cl_spec())
     phases, scales = np.asarray(d.current_phase), np.asarray(d.current_scale)

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sweeps import cache
+from sweeps.engine import cache
 
 MODEL = str(Path(__file__).parent / "models" / "phoenix_2link.toml")
 ARGV = ["simulate", "--model", MODEL, "--scenario", "S1", "--duration", "0.2", "--quiet"]

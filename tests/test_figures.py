@@ -220,7 +220,7 @@ def test_tip_path_has_3d_and_top_view():
 
 def test_simulate_figures_writes_the_files(tmp_path, monkeypatch, saved):
     tr = _trajectory()
-    monkeypatch.setattr(plots, "_tip_reference", lambda mission, tr: tr.tip_p + 0.1)     # no JAX
+    monkeypatch.setattr(plots.mission, "_tip_reference", lambda mission, tr: tr.tip_p + 0.1)     # no JAX
     mission = NS(model=NS(name="m"), scenario=NS(kind="tip"))
     names = plots.simulate_figures(tmp_path, tr, mission, _wiggle(4, 1.0), NS(scenario="S3", controller="proposed"))
     assert names == ["tracking.png", "errors_forces.png", "adaptive_parameters.png", "tip_path.png"]
@@ -230,7 +230,7 @@ def test_simulate_figures_writes_the_files(tmp_path, monkeypatch, saved):
     assert [_units(a.get_ylabel()) for a in _plain(saved["errors_forces.png"])] == [["m"], ["deg"], ["N"], ["N·m"]]
     assert len(_plain(saved["tip_path.png"])) == 1                      # the top view beside the 3-D one
     mission = NS(model=NS(name="m"), scenario=NS(kind="vehicle"))
-    monkeypatch.setattr(plots, "_save", lambda fig, path, dpi: plt.close(fig))            # names only
+    monkeypatch.setattr(plots.mission, "_save", lambda fig, path, dpi: plt.close(fig))    # names only
     assert plots.simulate_figures(tmp_path / ".", tr, mission, None, NS(scenario="S2", controller="pid")) == \
         ["tracking.png", "errors_forces.png"]
 

@@ -101,18 +101,19 @@ def parse_hydro(text, tmp_path):
 
 
 def parse_gains(text, tmp_path):
-    from sweeps.gains import read_gains_file
+    from sweeps.config.gains import read_gains_file
     return read_gains_file(_write(tmp_path, text), N_JOINTS)
 
 
 def parse_design(text, tmp_path):
-    from sweeps.design import parse
+    from sweeps.config.design import parse
     return parse(_write(tmp_path, text))
 
 
 def parse_uncertainty(text, tmp_path):
     """read_spec, and the [montecarlo] settings as `uvms montecarlo` checks them."""
-    from sweeps.montecarlo import J_NAMES, read_spec
+    from sweeps.config.uncertainty import read_spec
+    from sweeps.columns import J_NAMES
     unc, mc = read_spec(_write(tmp_path, text))
     assert set(mc) <= {"samples", "seed", "failure"}, mc
     assert isinstance(mc.get("samples", 64), int) and mc.get("samples", 64) >= 1
@@ -122,16 +123,16 @@ def parse_uncertainty(text, tmp_path):
 
 
 def parse_disturbances(text, tmp_path):
-    from sweeps.montecarlo import disturbance_spec
+    from sweeps.config.uncertainty import disturbance_spec
     return disturbance_spec(_write(tmp_path, text), "uvms simulate")
 
 
 def parse_tune(text, tmp_path):
     """uvms tune's own checks up to the first compilation: resolve, the gain space, the
     objective, the optimiser, the names of scenarios and controller."""
-    from sweeps import tune
-    from sweeps.gains import paper_gains
-    from sweeps.mission import CONTROLLERS, SCENARIOS
+    from sweeps.commands import tune
+    from sweeps.config.gains import paper_gains
+    from sweeps.engine.mission import CONTROLLERS, SCENARIOS
     from tuning import gradient
     from tuning.objective import Objective
     from tuning.params import GainOption, GainSpace
@@ -210,7 +211,7 @@ def test_urdf_and_hydro_sections_name_every_key():
 
 
 def test_gains_section_names_every_gain():
-    from sweeps.gains import TABLES, paper_gains
+    from sweeps.config.gains import TABLES, paper_gains
     named = _named("gains")
     for table in TABLES:
         assert f"[{table}]" in named, table
@@ -219,7 +220,7 @@ def test_gains_section_names_every_gain():
 
 
 def test_design_section_names_every_key():
-    from sweeps.design import PARAM_KEYS, SWEEP_KEYS
+    from sweeps.config.design import PARAM_KEYS, SWEEP_KEYS
     from uvms_jax.scenarios import DisturbanceSpec
     keys = set(SWEEP_KEYS) - {"gains", "disturbance"} | set(PARAM_KEYS)
     keys |= {f.name for f in dataclasses.fields(DisturbanceSpec)}
@@ -227,13 +228,13 @@ def test_design_section_names_every_key():
 
 
 def test_uncertainty_sections_name_every_quantity():
-    from sweeps.montecarlo import DIST_KEYS, MODEL_KEYS as MC_MODEL_KEYS
+    from sweeps.config.uncertainty import DIST_KEYS, MODEL_KEYS as MC_MODEL_KEYS
     assert not set(MC_MODEL_KEYS + DIST_KEYS) - _named("uncertainty")
     assert not set(DIST_KEYS) - _named("disturbances")
 
 
 def test_tune_section_names_every_setting():
-    from sweeps.tune import DEFAULTS
+    from sweeps.commands.tune import DEFAULTS
     keys = set(DEFAULTS) - {"gains"} | {"tie", "min", "max", "transform"}
     assert not keys - _named("tune"), keys - _named("tune")
 

@@ -10,7 +10,7 @@ import pytest
 import uvms_jax as u
 from uvms_jax import health
 from sweeps.columns import health_cells
-from sweeps.mission import build, run
+from sweeps.engine.mission import build, run
 
 MODEL = Path(__file__).parent / "models" / "phoenix_2link.toml"      # the two-link plumbing model
 

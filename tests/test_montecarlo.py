@@ -10,7 +10,8 @@ import pytest
 import uvms_jax as u
 from conftest import check_golden
 from sweeps.cli import main
-from sweeps.montecarlo import DEFAULT_FAILURE, draw_model_values, perturb
+from sweeps.config.uncertainty import DEFAULT_FAILURE, draw_model_values
+from uvms_jax.uncertainty import perturb
 
 MODEL = str(Path(__file__).parent / "models" / "phoenix_2link.toml")   # plumbing: the two-link test model
 
@@ -105,7 +106,7 @@ def test_current_model_reaches_the_missions(capsys, tmp_path):
     """--current-model relative changes the samples (a drawn Gauss-Markov current flows) and
     is part of the run's identity (a rerun into the same directory with the other model is
     refused). S1 and the default model quantities keep the fixture's compiled program."""
-    from sweeps.montecarlo import DEFAULT        # its model quantities: the fixture's program
+    from sweeps.config.uncertainty import DEFAULT        # its model quantities: the fixture's program
     unc = "".join(f"[uncertainty.{k}]\n" + "".join(f"{kk} = {vv!r}\n" for kk, vv in v.items()) for k, v in DEFAULT.items())
     (tmp_path / "unc.toml").write_text(unc + "[uncertainty.gm_sigma]\nvalue = 0.3\n")
     flags = [*MC_FLAGS, "--uncertainty", str(tmp_path / "unc.toml")]

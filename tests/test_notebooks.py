@@ -27,12 +27,12 @@ F32 = dict(rtol=2e-4, atol=1e-6)       # float32 missions of 30 steps vs another
 
 def _missions_loss(gains_vehicle, scenario, duration, seeds, spec):
     """Mean over seeds of J1 + ... + J6 (and the J's) of one proposed mission per seed on the
-    default preset, float32, through `sweeps.mission.run` (not the batch/tuning engines)."""
+    default preset, float32, through `sweeps.engine.mission.run` (not the batch/tuning engines)."""
     import jax
     import jax.numpy as jnp
     import uvms_jax as u
     from uvms_jax import scenarios
-    from sweeps.mission import build, run
+    from sweeps.engine.mission import build, run
     m = build(u.load_preset(), scenario, "proposed", None, duration, jnp.float32)
     if gains_vehicle is not None:
         vehicle = dataclasses.replace(m.gains.vehicle, **{k: jnp.broadcast_to(jnp.asarray(v, jnp.float32),
@@ -63,7 +63,7 @@ def check_quickstart(ns, tmp_path):
 
 
 def check_sweep_and_montecarlo(ns, tmp_path):
-    from sweeps.design import parse
+    from sweeps.config.design import parse
     best, seeds = ns["best"], ns["SEEDS"]
     from uvms_jax.scenarios import DisturbanceSpec
     design = parse(ns["out"] / "design.toml")
@@ -77,8 +77,8 @@ def check_sweep_and_montecarlo(ns, tmp_path):
 
 
 def check_tune_s2(ns, tmp_path):
-    from sweeps.montecarlo import DEFAULT, DIST_KEYS
-    from sweeps.tune import HOLDOUT_OFFSET
+    from sweeps.config.uncertainty import DEFAULT, DIST_KEYS
+    from sweeps.commands.tune import HOLDOUT_OFFSET
     from uvms_jax.scenarios import DisturbanceSpec
     rep = ns["rep"]
     s2 = rep["scenarios"]["S2"]
@@ -136,7 +136,7 @@ def test_notebook_uses_the_public_api(path):
             else:
                 continue
             assert set(names) <= PUBLIC, f"{path.name}: imports {names}"
-        assert "sweeps.mission" not in ast.unparse(tree) and "sweeps.cli" not in ast.unparse(tree)
+        assert "sweeps.engine.mission" not in ast.unparse(tree) and "sweeps.cli" not in ast.unparse(tree)
 
 
 def test_there_are_notebooks():

@@ -17,7 +17,7 @@ import pytest
 
 from conftest import check_golden
 from sweeps.cli import main
-from sweeps.design import parse_text
+from sweeps.config.design import parse_text
 
 ROOT = Path(__file__).resolve().parents[1]
 DESIGN = """
@@ -135,7 +135,7 @@ def _csv_rows(path):
 @pytest.fixture(scope="module")
 def full_run(tmp_path_factory):
     """One uninterrupted in-process sweep (5 sets, chunk 2: 3 chunks, the last padded)."""
-    from sweeps import batch
+    from sweeps.engine import batch
     d = tmp_path_factory.mktemp("sweep")
     (d / "d.toml").write_text(DESIGN)
     before = batch.TRACES["count"]
@@ -145,8 +145,8 @@ def full_run(tmp_path_factory):
 
 def test_chunks_one_program_padding_and_stats(full_run):
     import jax.numpy as jnp
-    from sweeps import batch
-    from sweeps.mission import build
+    from sweeps.engine import batch
+    from sweeps.engine.mission import build
     import uvms_jax
     d, traces = full_run
     assert traces == 1                               # 3 chunks, one trace / compile
@@ -179,7 +179,7 @@ def test_chunks_one_program_padding_and_stats(full_run):
 
 
 def test_stats_skip_diverged_seeds():
-    from sweeps.batch import stats
+    from sweeps.engine.batch import stats
     J = np.arange(2 * 3 * 8, dtype=float).reshape(2, 3, 8)
     div = np.array([[False, True, False], [True, True, True]])
     s = stats(J, div)
@@ -263,7 +263,7 @@ def test_kill_resume_and_sharded(full_run, tmp_path):
 
 
 def test_heat_map_of_two_grid_parameters(tmp_path):
-    from sweeps.sweep import figure
+    from sweeps.commands.sweep import figure
     d = parse_text("[sweep]\n[sweep.gains.K_s]\nmin = 1\nmax = 100\nn = 3\nscale = 'log'\n"
                    "[sweep.gains.beta]\nvalues = [0, 0.1]\n")
     lines = ["K_s,beta,loss_mean"] + [f"{a},{b},{a * (1 + b)}" for a, b in d.table]
@@ -272,7 +272,7 @@ def test_heat_map_of_two_grid_parameters(tmp_path):
 
 
 def test_parallel_coordinates_and_best_sets(tmp_path):
-    from sweeps.sweep import figures_extra
+    from sweeps.commands.sweep import figures_extra
     d = parse_text("[sweep]\n[sweep.gains.K_s]\nmin = 1\nmax = 100\nn = 3\nscale = 'log'\n"
                    "[sweep.gains.beta]\nvalues = [0, 0.1]\n")
     js = ",".join(f"J{j}_mean" for j in range(1, 7))

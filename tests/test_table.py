@@ -11,7 +11,8 @@ import pytest
 
 import uvms_jax as u
 from conftest import check_golden
-from sweeps import mission, table
+from sweeps.engine import mission
+from sweeps.commands import table
 from sweeps.cli import main
 
 MODEL = str(Path(__file__).parent / "models" / "phoenix_2link.toml")

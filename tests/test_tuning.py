@@ -20,10 +20,10 @@ import pytest
 
 import uvms_jax as U
 from conftest import check_golden
-from sweeps.batch import draws
+from sweeps.engine.batch import draws
 from sweeps.cli import main
-from sweeps.gains import read_gains_file
-from sweeps.mission import build
+from sweeps.config.gains import read_gains_file
+from sweeps.engine.mission import build
 from tuning import gradient
 from tuning.objective import Objective, Tuning, margins_of, problem_from_mission
 from tuning.params import GainOption, GainSpace, TuningError
@@ -171,7 +171,7 @@ def test_time_limit_counts_the_steps_after_the_first_and_says_so(loop):
 def test_gains_files_carry_the_precision_of_the_gains(tmp_path):
     """float32 gains are written as their shortest float32 decimal (2000.0002, not
     2000.000244140625) and read back to the same float32; float64 ones exactly."""
-    from sweeps.gains import write_gains_file
+    from sweeps.config.gains import write_gains_file
     from uvms_jax.controllers import pid
     g32 = dataclasses.replace(pid.paper_gains(), K1=jnp.full(6, 2000.0002, jnp.float32))
     write_gains_file(tmp_path / "g.toml", {"pid": g32})

@@ -111,7 +111,7 @@ class Problem:
 
 
 def problem_from_mission(mission, dists) -> Problem:
-    """A Problem from a `sweeps.mission.Mission`-like object (duck typed) and the seeds'
+    """A Problem from a `sweeps.engine.mission.Mission`-like object (duck typed) and the seeds'
     disturbances (a Disturbance with leading axis S)."""
     return Problem(name=mission.name, controller=mission.controller, planner=mission.planner,
                    data=ProblemData(model=mission.model, joints=mission.gains.joints, nominal=mission.nominal,

@@ -10,4 +10,7 @@ from .base import Controller, Measurement, Nominal, Reference
 from . import common, joint_pid, pid, proposed, robust, smc, switch
 from .common import Combined, combine, nominal_from_model, pose_error, restoring_params, restoring_regressor
 
-VEHICLE = {"proposed": proposed, "pid": pid, "smc": smc, "robust": robust}
+# the one registry of vehicle controllers, in the order of the paper's Table 1 (the order of
+# the members of a `switch` over all of them, and of the commands' rows)
+VEHICLE = {"pid": pid, "smc": smc, "robust": robust, "proposed": proposed}
+NAMES = tuple(VEHICLE)

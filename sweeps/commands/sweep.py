@@ -14,19 +14,42 @@ in DIR is an error.
 
 from __future__ import annotations
 
-import csv
+import argparse
 import math
 import os
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-from .cli import resolve_model
-from .errors import UsageError
-from .design import parse
-from .plots import sweep_figure as figure, sweep_figures_extra as figures_extra
+from ..config.models import resolve_model
+from ..errors import UsageError
+from ..config.design import parse
+from ..plots import read_results, sweep_figure as figure, sweep_figures_extra as figures_extra  # noqa: F401
+from .flags import common, current_model_flag, distributed_flags
+
+
+def add_parser(sub):
+    """The `uvms sweep` subcommand and its flags."""
+    w = sub.add_parser("sweep", help="gain sets x seeds from a design TOML: results.csv, manifest.json, heat map",
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       description="Evaluate every gain set of a design (grid, random or Latin hypercube over\n"
+                                   "the controller's gains) on N seeds of the scenario's disturbances in one\n"
+                                   "compiled, sharded program, chunk by chunk, into --out DIR (required).\n"
+                                   "results.csv is appended and flushed per chunk; rerunning the same command\n"
+                                   "resumes.",
+                       epilog="Example (4 gain sets x 2 seeds, 2 s missions):\n"
+                              "  uvms sweep docs/examples/sweep_small.toml --duration 2 --out runs/example-sweep\n\n"
+                              "Design format: docs/formats.md#design")
+    w.add_argument("design", metavar="DESIGN.toml",
+                   help="sweep design TOML (docs/formats.md#design; an example: docs/examples/sweep_small.toml)")
+    common(w)
+    w.add_argument("--chunk", type=int, default=None, help="gain sets per compiled batch (default 256)")
+    w.add_argument("--seeds", type=int, default=None, help="seeds per gain set (default: the design's)")
+    current_model_flag(w)
+    w.add_argument("--duration", type=float, default=None, help="mission length [s] (default: the scenario's 50 s)")
+    distributed_flags(w)
+    return w
 
 DEFAULT_CHUNK = 256
 
@@ -62,16 +85,6 @@ def _resolved(design, model, dtype, seeds, duration, current_model):
     return r
 
 
-def _out(args):
-    """--out, or on a process > 0 of a distributed run a scratch folder below it (every
-    process computes every row, fetch gathers them; process 0 owns --out)."""
-    import jax
-    out = Path(args.out)
-    if jax.process_count() > 1 and jax.process_index() > 0:
-        out = out / f".process-{jax.process_index()}"
-    return out
-
-
 class _Progress:
     """Progress lines on stderr: 'compiling ...', then per chunk the rate and ETA of run time only."""
 
@@ -100,18 +113,18 @@ def run(args) -> int:
     import jax
     import jax.numpy as jnp
     from uvms_jax import health, scenarios
-    from . import batch
-    from .columns import SWEEP_UNITS, settle_tolerance, write_units
-    from .gains import as_tables
-    from .mission import build
-    from .output import model_info, run_info
-    from .store import Store, check_out
+    from ..engine import batch
+    from ..columns import SWEEP_UNITS, settle_tolerance, write_units
+    from ..config.gains import as_tables
+    from ..engine.mission import build
+    from ..output import model_info, run_info
+    from ..store import Store, check_out, process_out
     t_start = time.perf_counter()
     say = (lambda s: None) if args.quiet else (lambda s: print(s, file=sys.stderr, flush=True))
     _check(args)
     check_out(args.out)
     design = parse(args.design)
-    with Store.open(_out(args), "sweep") as store:
+    with Store.open(process_out(args.out), "sweep") as store:
         seeds = seeds_of(design, args, say)
         dtype = jnp.float64 if args.x64 else jnp.float32
         model = resolve_model(args)
@@ -165,12 +178,4 @@ def _print_best(args, results, design, N, seeds, t_run):
         sets = ", ".join(f"{c} = {best[c][b]:.4g}" for c in design.columns)
         print(f"best loss_mean {best['loss_mean'][b]:.4g} at {sets}")
     print(f"{N} sets x {seeds} seeds in {t_run:.1f} s (run time) -> {results}")
-
-
-def read_results(path) -> dict:
-    with open(path, newline="") as f:
-        rows = list(csv.reader(f))
-    cols = rows[0]
-    data = np.array([[float(x) for x in r] for r in rows[1:]], float).reshape(-1, len(cols))
-    return {c: data[:, j] for j, c in enumerate(cols)}
 

@@ -20,18 +20,20 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import UsageError
+from ..errors import UsageError
 
 TABLES = ("proposed", "pid", "robust", "smc", "joints")
 
 
 def controller_module(name: str):
-    """The module of a vehicle controller (or 'joints' for the joint PID)."""
-    from uvms_jax.controllers import joint_pid, pid, proposed, robust, smc
-    mods = {"proposed": proposed, "pid": pid, "robust": robust, "smc": smc, "joints": joint_pid}
-    if name not in mods:
-        raise UsageError(f"unknown controller {name!r} (choose from proposed, pid, smc, robust)")
-    return mods[name]
+    """The module of a vehicle controller (`uvms_jax.controllers.VEHICLE`), or of the joint PID
+    for 'joints'."""
+    from uvms_jax.controllers import NAMES, VEHICLE, joint_pid
+    if name == "joints":
+        return joint_pid
+    if name not in VEHICLE:
+        raise UsageError(f"unknown controller {name!r} (choose from {', '.join(NAMES)})")
+    return VEHICLE[name]
 
 
 def paper_gains(table: str, n_joints: int):

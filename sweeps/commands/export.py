@@ -9,11 +9,38 @@ so the file carries its numbers exactly."""
 
 from __future__ import annotations
 
+import argparse
 import os
 import re
 from pathlib import Path
 
-from .cli import UsageError, resolve_model
+from ..config.models import resolve_model
+from ..errors import UsageError
+from .flags import common
+
+
+def add_parser(sub):
+    """The `uvms export-urdf` subcommand and its flags."""
+    e = sub.add_parser("export-urdf", help="write the model as URDF (with hydrodynamic parameters)",
+                       conflict_handler="resolve",      # its own --out help below
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       description="Write a URDF of the model that round-trips through `--model FILE.urdf` bit\n"
+                                   "for bit (numbers at float64, shortest exact decimals) and loads in rigid-body\n"
+                                   "tools (Pinocchio, ROS). Hydrodynamic parameters go in <uvms:...> extension\n"
+                                   "elements that other parsers ignore (docs/formats.md#urdf). --out DIR writes\n"
+                                   "DIR/<model>.urdf (DIR is created, as for every command); an --out ending in\n"
+                                   ".urdf is the file itself.",
+                       epilog="Example (a preset as URDF, then a mission on it):\n"
+                              "  uvms export-urdf --preset phoenix_smart3s --out runs/urdf\n"
+                              "  uvms simulate --model runs/urdf/phoenix_smart3s.urdf --scenario S1 "
+                              "--duration 2 --out runs/example-urdf\n\n"
+                              "URDF format: docs/formats.md#urdf")
+    common(e)
+    e.add_argument("--out", default=None, metavar="DIR|FILE.urdf",
+                   help="output directory (created): writes DIR/<model>.urdf; a path ending in .urdf "
+                        "is the file to write. A path that exists as the other kind is an error (exit 2)")
+    e.add_argument("--no-hydro", action="store_true", help="omit the hydrodynamic extension elements")
+    return e
 
 
 def out_target(out: str) -> tuple[Path, str | None]:

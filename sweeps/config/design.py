@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .cli import UsageError
+from ..errors import UsageError
 
 METHODS = ("grid", "random", "lhs")
 SWEEP_KEYS = ("scenario", "controller", "seeds", "method", "samples", "seed", "gains", "disturbance")
@@ -219,7 +219,7 @@ def parse_text(text: str, where: str = "design") -> Design:
     for k in sw:
         if k not in SWEEP_KEYS:
             raise UsageError(f"{where}: [sweep] unknown key {k!r} (expected {', '.join(SWEEP_KEYS)})")
-    from .mission import CONTROLLERS, SCENARIOS
+    from ..engine.mission import CONTROLLERS, SCENARIOS
     scenario = sw.get("scenario", "S2")
     if scenario not in SCENARIOS:
         raise UsageError(f"{where}: [sweep] unknown scenario {scenario!r} (choose from {', '.join(SCENARIOS)})")

@@ -7,6 +7,7 @@ controller), and the tip path in S3.
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import math
 import time
@@ -15,11 +16,38 @@ import numpy as np
 
 from uvms_jax import metrics
 
-from .cli import resolve_model
-from .columns import health_cells, settle_tolerance, units_of
-from .errors import UsageError
-from .output import model_info, run_info, write_json
-from .plots import simulate_figures as _plots
+from ..config.models import resolve_model
+from ..columns import health_cells, settle_tolerance, units_of
+from ..errors import UsageError
+from ..output import model_info, run_info, write_json
+from ..plots import simulate_figures as _plots
+from .flags import common, mission_flags
+
+
+def add_parser(sub):
+    """The `uvms simulate` subcommand and its flags."""
+    s = sub.add_parser("simulate", help="one closed-loop mission: metrics.json, trajectory.npz, figures",
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       description="Run one of the paper's scenarios (S1 dynamic positioning, S2 trajectory\n"
+                                   "tracking with currents, S3 end-effector tracking with currents) with one\n"
+                                   "vehicle controller (+ the joint PID) and write J1..J8 (metrics.json), the\n"
+                                   "recorded trajectory and figures like the paper's Figs. 4-7 to --out (default\n"
+                                   "runs/simulate-SCENARIO-CONTROLLER). Gains default to the paper's.",
+                       epilog="Example (S1, 2 s, the default preset; then with a gains file):\n"
+                              "  uvms simulate --scenario S1 --duration 2 --out runs/example-simulate\n"
+                              "  uvms simulate --scenario S1 --duration 2 --gains docs/examples/gains.toml "
+                              "--out runs/example-gains\n\n"
+                              "Input files (model, gains, disturbance spreads): docs/formats.md")
+    common(s)
+    mission_flags(s)
+    s.add_argument("--uncertainty", default=None, metavar="FILE",
+                   help="disturbance spreads TOML ([uncertainty.NAME] value = x, the disturbance quantities "
+                        "of uvms montecarlo, as uvms tune reads them: docs/formats.md#disturbances); without "
+                        "it the paper's deterministic disturbances")
+    s.add_argument("--seed", type=int, default=None,
+                   help="disturbance seed of the --uncertainty draw (default 0; needs --uncertainty): "
+                        "jax.random.PRNGKey(seed), as uvms sweep draws its disturbance seed s")
+    return s
 
 
 def _check(args):
@@ -36,10 +64,10 @@ def run(args) -> int:
     import jax.numpy as jnp
     from uvms_jax import scenarios
     from uvms_jax.controllers import common
-    from .gains import as_tables
-    from .mission import build, run as run_mission
-    from .montecarlo import disturbance_spec
-    from .store import Store, check_out
+    from ..config.gains import as_tables
+    from ..engine.mission import build, run as run_mission
+    from ..config.uncertainty import disturbance_spec
+    from ..store import Store, check_out
     out = check_out(args.out or f"runs/simulate-{args.scenario}-{args.controller}")
     dtype = jnp.float64 if args.x64 else jnp.float32
     # the disturbance spreads of --uncertainty (none: zero spreads, the paper's deterministic

@@ -28,7 +28,7 @@ import re
 
 import numpy as np
 
-from .columns import J_NAMES, MARGINS
+from ..columns import J_NAMES, MARGINS
 TRACES = {"count": 0}          # incremented each time the batch program is traced (tests)
 _PROGRAMS: dict = {}
 _COL = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)(?:\[(\d+)\])?$")

@@ -25,10 +25,11 @@ import time
 
 import numpy as np
 
-from .cli import (DEFAULT_METHOD, DEFAULT_SUBSTEPS, METHODS, UsageError, current_model_flag,
-                  resolve_model)
-from .baseline import NAMES, STAGES      # NumPy only at import; Pinocchio is imported when used
-from .output import device, out_dir, write_json, write_manifest
+from ..config.models import resolve_model
+from ..errors import UsageError
+from .flags import DEFAULT_METHOD, DEFAULT_SUBSTEPS, METHODS, common, current_model_flag
+from ..engine.baseline import NAMES, STAGES      # NumPy only at import; Pinocchio is imported when used
+from ..output import device, out_dir, write_json, write_manifest
 
 DT = 0.01
 CURRENT = (0.3, 0.1, 0.5)     # m/s, inertial: exercises the relative-velocity terms
@@ -77,6 +78,7 @@ def add_parser(sub):
                         "log-scale σ 0.2, phase σ 0.5 rad) (default 4)")
     b.add_argument("--cl-duration", type=float, default=50.0, help="closed loop: mission length [s] (default 50)")
     b.add_argument("--cl-single", type=int, default=4, help="closed loop: missions timed one by one (default 4)")
+    common(b)
     return b
 
 
@@ -120,7 +122,7 @@ def measure_plant(model, batch, dtype, steps, repeats, method=DEFAULT_METHOD, su
     import jax.numpy as jnp
     import uvms_jax as u
     from uvms_jax import integrators
-    from .devices import batch_mesh, replicate, shard_trailing
+    from ..engine.devices import batch_mesh, replicate, shard_trailing
     mesh = batch_mesh(batch)
     m = replicate(u.broadcast_model(u.cast(model, dtype), 1), mesh)
     s0 = shard_trailing(_initial_states(model, batch, dtype), mesh)
@@ -172,7 +174,7 @@ def agreement(model, plant, flow=1.0):
 def measure_baseline(model, steps, method=DEFAULT_METHOD, substeps=1, flow=1.0, repeats=3):
     """The NumPy + Pinocchio loop, one state, float64, single-threaded: a dict with
     steps_per_s, evals_per_s, agreement_rel (checked before timing), integrator, cores."""
-    from .baseline import NumpyPinocchioPlant
+    from ..engine.baseline import NumpyPinocchioPlant
     plant = NumpyPinocchioPlant(model)
     agree = agreement(model, plant, flow)
     x, _ = baseline_state(model)
@@ -193,7 +195,7 @@ def measure_baseline(model, steps, method=DEFAULT_METHOD, substeps=1, flow=1.0, 
 
 def measure_aba(model, evals, method=DEFAULT_METHOD, substeps=1):
     """pinocchio.aba on the dry rigid model: evals/s and the steps/s it bounds."""
-    from .baseline import aba_evals_per_s
+    from ..engine.baseline import aba_evals_per_s
     eps = aba_evals_per_s(model, evals)
     return {"what": "pinocchio.aba on the dry rigid model (vacuum, gravity), one Python call per "
                     "evaluation: a bound on any Pinocchio-based loop", "cores": 1, "evals_per_s": eps,
@@ -214,8 +216,8 @@ def measure_closed_loop(model, sets, seeds, duration, single, dtype=np.float32, 
     compile excluded, extrapolated per mission). Returns a dict of the figures."""
     import jax
     import jax.numpy as jnp
-    from . import batch
-    from .mission import build, run as run_mission, runner
+    from ..engine import batch
+    from ..engine.mission import build, run as run_mission, runner
     t0 = time.perf_counter()
     m = build(model, "S2", "proposed", None, duration, dtype, current_model)
     table = np.linspace(1000.0, 4000.0, sets)[:, None]
@@ -267,7 +269,7 @@ def _check(args):
 
 def _references(model, args, flow, say):
     """(baseline, pinocchio_aba) dicts, or None each when skipped (Pinocchio missing: one line)."""
-    from .baseline import pinocchio_missing
+    from ..engine.baseline import pinocchio_missing
     if args.baseline_steps == 0 and args.aba_evals == 0:
         return None, None
     missing = pinocchio_missing()

@@ -9,11 +9,13 @@ from typing import Any
 
 import numpy as np
 
-from .cli import UsageError
-from .gains import controller_module, paper_gains, read_gains_file
+from uvms_jax.controllers import NAMES as CONTROLLERS          # the one registry of controllers
+from uvms_jax.scenarios import REGISTRY as _SCENARIOS
 
-CONTROLLERS = ("pid", "smc", "robust", "proposed")
-SCENARIOS = ("S1", "S2", "S3")
+from ..config.gains import controller_module, paper_gains, read_gains_file
+from ..errors import UsageError
+
+SCENARIOS = tuple(_SCENARIOS)
 
 
 @dataclasses.dataclass

@@ -9,16 +9,16 @@ import time
 
 import numpy as np
 
-from .columns import J_NAMES
-from .output import write_json
-from .plots import baselines_figure, pareto_figure, tune_history
+from ..columns import J_NAMES
+from ..output import write_json
+from ..plots import baselines_figure, pareto_figure, tune_history
 
 plot_history = tune_history      # loss.png, margins.png; sweeps/tune.py imports it from here
 
 
 def _gains_dict(g) -> dict:
     """{gain: number or list} at the gains' own precision (as gains.toml writes them)."""
-    from .gains import as_tables
+    from ..config.gains import as_tables
     return as_tables({"g": g})["g"]
 
 
@@ -144,12 +144,6 @@ def run_baselines(cfg, tuning, data, w, l_ref, m0, history, per_eval, out, say, 
     return summary
 
 
-def _non_dominated(rows):
-    """The rows no other row beats in both tracking and J8 (lower is better)."""
-    return [r for r in rows if not any(o["tracking"] <= r["tracking"] and o["J8"] <= r["J8"]
-                                       and (o["tracking"] < r["tracking"] or o["J8"] < r["J8"]) for o in rows)]
-
-
 def pareto(cfg, tuning, opt, data, missions, holdout, l_ref, J0, m0, out, args, say, dtype, resolved):
     """K runs of L = (1 − λ) T / T_0 + λ J8 / J8_0 (T = the tracking terms of --weights, T_0 and
     J8_0 at the start), λ = (k + ½) / K ascending, each warm-started from the last, all in
@@ -158,15 +152,15 @@ def pareto(cfg, tuning, opt, data, missions, holdout, l_ref, J0, m0, out, args, 
     import csv
     import jax.numpy as jnp
     from tuning import gradient
-    from .gains import paper_gains
-    from .output import write_manifest
+    from ..config.gains import paper_gains
+    from ..output import write_manifest
     K = cfg["pareto"]
     w_track = np.asarray(cfg["weights"], np.float64).copy()
     w_track[7] = 0.0
     T0 = float(np.sum(J0 @ w_track))
     E0 = float(np.sum(J0[:, 7]))
     if T0 <= 0 or E0 <= 0:
-        from .cli import UsageError
+        from ..errors import UsageError
         raise UsageError("--pareto needs a positive tracking loss and J8 at the starting gains")
     step_fn = gradient.make_step(tuning, opt, cfg["mode"], cfg["checkpoint"])
     theta = tuning.space.theta0

@@ -97,21 +97,3 @@ def clear(path: Path) -> int:
             p.unlink(missing_ok=True)
             n += p.name.endswith("-cache")
     return n
-
-
-def run_command(args) -> int:
-    """`uvms cache info|clear`."""
-    path = directory()
-    if args.action == "info":
-        d = info(path)
-        if path is None:
-            print(f"compilation cache: off ({ENV_OFF} is set)")
-        else:
-            print(f"compilation cache: {d['directory']}\n  {d['entries']} entries, "
-                  f"{d['bytes'] / 1e6:.1f} MB")
-        return 0
-    if path is None:
-        print(f"compilation cache: off ({ENV_OFF} is set); nothing to clear")
-        return 0
-    print(f"removed {clear(path)} entries from {path}")
-    return 0

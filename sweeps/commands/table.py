@@ -18,38 +18,53 @@ A diverged run is never the best of a column: it is marked (†) and left out of
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import math
 import time
 
 import numpy as np
 
-from .cli import resolve_model
-from .columns import J_NAMES, TAIL, health_cells, sat_columns, settle_tolerance, write_units
-from .errors import UsageError
-from .mission import CONTROLLERS, SCENARIOS, build
-from .output import model_info, run_info
-from .store import Store, cell, check_out
+from ..config.models import resolve_model
+from ..columns import J_NAMES, TAIL, health_cells, sat_columns, settle_tolerance, write_units
+from ..errors import UsageError
+from ..config.paper import PAPER
+from ..engine.mission import CONTROLLERS, SCENARIOS
+from ..engine.table import BETA_SCENARIOS, BETA_SEEDS, BETA_SPREAD, Job  # noqa: F401  (the job and its β draws)
+from ..output import model_info, run_info
+from ..store import Store, cell, check_out
+from .flags import common, current_model_flag
+
+
+def add_parser(sub):
+    """The `uvms table` subcommand and its flags."""
+    t = sub.add_parser("table", help="the paper's Table 1: 4 controllers x S1-S3; table1.csv, table1.md",
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       description="Run every controller on every scenario with the paper's gains (or --gains\n"
+                                   "FILE), beside the paper's Table 1, and report for each column whether our\n"
+                                   "best controller is the paper's. β, which the paper does not give, is chosen\n"
+                                   "by a small sweep on S1 and S2 (--beta-grid). Writes table1.csv and table1.md\n"
+                                   "to --out (default runs/table).",
+                       epilog="Example (one scenario, two controllers, 2 s missions, β fixed):\n"
+                              "  uvms table --scenarios S1 --controllers pid,proposed --duration 2 --beta 0 "
+                              "--out runs/example-table\n\n"
+                              "Input files (model, gains): docs/formats.md")
+    common(t)
+    t.add_argument("--scenarios", default="S1,S2,S3", help="comma-separated (default S1,S2,S3)")
+    t.add_argument("--controllers", default="pid,smc,robust,proposed", help="comma-separated (default all four)")
+    t.add_argument("--gains", default=None, metavar="FILE",
+                   help="gains TOML (missing gains: the paper's; docs/formats.md#gains)")
+    t.add_argument("--duration", type=float, default=None, help="mission length [s] (default 50)")
+    t.add_argument("--beta-grid", default="0,0.001,0.01,0.1",
+                   help="β values to choose from on perturbed draws of S1 and S2 (default 0,0.001,0.01,0.1; "
+                        "one value skips the sweep)")
+    t.add_argument("--beta", type=float, default=None, help="fix β (no sweep; wins over --beta-grid)")
+    current_model_flag(t)
+    return t
 
 
 # Paper Table 1 (Zheng et al. 2024). The text extraction ran the digits together; this
 # is our reading of it. J7 of S1 and S3 is not recorded in the paper (None).
-PAPER = {
-    ("S1", "pid"): [5.3, 2.4, 11.3, 1.9, 3.0, 1.2, None, 286.3],
-    ("S1", "smc"): [6.2, 2.2, 5.6, 0.7, 1.8, 0.9, None, 280.5],
-    ("S1", "robust"): [3.1, 2.5, 5.0, 0.7, 1.8, 1.2, None, 217.8],
-    ("S1", "proposed"): [2.6, 2.2, 4.9, 0.6, 1.9, 0.8, None, 266.4],
-    ("S2", "pid"): [4.5, 4.4, 7.0, 1.5, 2.6, 1.2, 0.4, 197.8],
-    ("S2", "smc"): [5.5, 4.0, 2.2, 0.2, 0.3, 0.6, 0.4, 205.0],
-    ("S2", "robust"): [4.2, 4.2, 2.8, 0.1, 0.2, 1.2, 0.3, 240.0],
-    ("S2", "proposed"): [2.6, 3.3, 0.7, 0.1, 0.1, 0.5, 0.2, 176.9],
-    ("S3", "pid"): [5.9, 7.5, 5.6, 2.0, 2.4, 0.5, None, 125.6],
-    ("S3", "smc"): [5.3, 6.9, 4.5, 0.8, 0.3, 0.0, None, 294.6],
-    ("S3", "robust"): [6.1, 5.1, 3.2, 0.2, 0.03, 0.1, None, 171.6],
-    ("S3", "proposed"): [5.1, 4.4, 3.1, 0.1, 0.03, 0.01, None, 174.2],
-}
-
-
 def _floats(text, flag):
     try:
         vals = [float(x) for x in text.split(",") if x.strip()]
@@ -68,119 +83,6 @@ def _names(text, allowed, flag):
     if not vals:
         raise UsageError(f"{flag} is empty")
     return vals
-
-
-BETA_SCENARIOS = ("S1", "S2")          # β is chosen on these (the paper's set-point and tracking)
-BETA_SEEDS = (1, 2)                    # ... on these perturbed draws (the table reports none)
-# σ of the β-choice perturbations: initial position [m] and Euler angles [rad], log-scale of
-# the current amplitudes, current phases [rad]
-BETA_SPREAD = dict(p0=0.1, att0=0.02, cur_scale=0.2, cur_phase=0.5)
-
-
-def perturbed(scn, seed):
-    """The scenario with its initial pose and current perturbed by draw `seed` of BETA_SPREAD
-    (host-side NumPy; the same numbers in every process)."""
-    import jax.numpy as jnp
-    rng = np.random.default_rng(seed)
-    n = lambda: jnp.asarray(rng.normal(size=3), scn.p0.dtype)
-    sp = BETA_SPREAD
-    return dataclasses.replace(scn, p0=scn.p0 + sp["p0"] * n(), att0=scn.att0 + sp["att0"] * n(),
-                               cur_amp=scn.cur_amp * jnp.exp(sp["cur_scale"] * n()),
-                               cur_phase=scn.cur_phase + sp["cur_phase"] * n())
-_PROGRAM: dict = {}
-
-
-@dataclasses.dataclass
-class Job:
-    """Every mission of the table as lanes of ONE compiled program.
-
-    A lane is (scenario, controller, β) for a reported (deterministic) mission: the three
-    baselines once per scenario, the proposed controller once per β of the grid on every
-    scenario shown; and (scenario, "proposed", β, seed) for the choice of β: S1 and S2 on
-    `BETA_SEEDS` disturbance draws. The controllers are members of one `controllers.switch` (the lane's
-    index picks one), the scenarios one `scenarios.stack` (kind "mixed": S3's lanes run
-    the IK planner and score the tip), and the lanes are vmapped and sharded over the
-    devices. The program depends on the model's structure, dtype, dt, duration and the
-    number of lanes only: every gain value and scenario number is an argument."""
-    lanes: list            # [(scenario, controller, beta or None)]
-    missions: dict         # (scenario, controller) -> Mission (host-side data of the lane)
-    steps: int
-
-    @staticmethod
-    def make(model, scen, ctrls, betas, gains_file, duration, dtype, current_model=None) -> "Job":
-        lanes = []
-        for s in scen:
-            for c in ctrls:
-                lanes += [(s, c, b) for b in betas] if c == "proposed" else [(s, c, None)]
-        shown = list(scen)
-        if "proposed" in ctrls and len(betas) > 1:
-            lanes += [(s, "proposed", b, k) for s in BETA_SCENARIOS for b in betas for k in BETA_SEEDS]
-            shown += [s for s in BETA_SCENARIOS if s not in shown]
-        missions = {(s, c): build(model, s, c, gains_file, duration, dtype, current_model)
-                    for s in shown for c in CONTROLLERS}
-        return Job(lanes=lanes, missions=missions, steps=next(iter(missions.values())).scenario.steps)
-
-    def _lane_data(self):
-        """Per lane: the switch controller's gains (Combined) and the scenario (perturbed on
-        the β-choice lanes), stacked."""
-        import jax
-        import jax.numpy as jnp
-        from uvms_jax import scenarios
-        from .mission import switch_gains
-        rows = []
-        for s, c, beta, *seed in self.lanes:
-            by_ctrl = {name: self.missions[(s, name)] for name in CONTROLLERS}
-            g = by_ctrl[c].gains.vehicle
-            if c == "proposed" and beta is not None:
-                g = dataclasses.replace(g, beta=jnp.asarray(beta, g.beta.dtype))
-            scn = by_ctrl[c].scenario
-            rows.append((switch_gains(by_ctrl, c, g), perturbed(scn, seed[0]) if seed else scn))
-        rows += [rows[-1]] * (-len(rows) % jax.device_count())   # pad to a multiple of the devices
-        gains = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[r[0] for r in rows])
-        return gains, scenarios.stack([r[1] for r in rows])
-
-    def program(self):
-        """The jitted table program (one per process)."""
-        if "fn" in _PROGRAM:
-            return _PROGRAM["fn"]
-        import jax
-        from uvms_jax import ik
-        from uvms_jax.rollout import simulate
-        from .mission import switch_controller
-        controller, planner = switch_controller(), ik.make()
-
-        def fn(gains, scn, model, nominal, q0, planner_params):
-            def one(g, sc):
-                J, carry, _ = simulate(model, controller, g, nominal, sc, None, q0=q0, planner=planner,
-                                       planner_params=planner_params)
-                return J, carry.diverged, carry.health
-            return jax.vmap(one)(gains, scn)
-        _PROGRAM["fn"] = jax.jit(fn)
-        return _PROGRAM["fn"]
-
-    def arguments(self):
-        """The program's arguments, lanes sharded over the devices."""
-        from uvms_jax import ik
-        from .batch import shard_leading
-        from .devices import batch_mesh, replicate
-        gains, scn = self._lane_data()
-        mesh = batch_mesh(scn.tip_task.shape[0])
-        m = next(iter(self.missions.values()))               # model, nominal, q0: the same in every lane
-        params = ik.IKParams.default(m.q0, m.q0.dtype)
-        return (shard_leading(gains, mesh), shard_leading(scn, mesh),
-                *replicate((m.model, m.nominal, m.q0, params), mesh))
-
-    @property
-    def n_lanes(self) -> int:
-        return len(self.lanes)
-
-    def run(self, compiled=None, arguments=None):
-        """{lane: (J (8,) float, diverged bool, health (n_act + 2,))} of every lane (`compiled`: the
-        program's executable for `arguments`, as `program().lower(*arguments).compile()` gives it)."""
-        arguments = self.arguments() if arguments is None else arguments
-        J, div, h = (compiled or self.program())(*arguments)
-        J, div, h = np.asarray(J, float), np.asarray(div, bool), np.asarray(h, float)
-        return {lane: (J[i], bool(div[i]), h[i]) for i, lane in enumerate(self.lanes)}
 
 
 def choose_beta(results, betas, say):
@@ -333,7 +235,7 @@ def write_csv(out, results, job) -> list:
 
 def _gains_used(job, ctrls, beta):
     """{scenario: gains tables} the table ran (the paper's, or --gains; β as chosen)."""
-    from .gains import as_tables
+    from ..config.gains import as_tables
     out = {}
     for (s, c), m in job.missions.items():
         if c in ctrls:
@@ -410,6 +312,6 @@ def _markdown(model_name, scen, ctrls, results, beta, beta_sweep, current_model=
     if causes:
         lines += ["## Where our best differs from the paper's", "",
                   "Measured on this model and these gains: each axis's linearised loop about the reference "
-                  "(stiffness k per unit error and damping c; `sweeps.table.loop_gains`), and the two "
+                  "(stiffness k per unit error and damping c; `sweeps.commands.table.loop_gains`), and the two "
                   "controllers' values of the column.", ""] + causes + [""]
     return "\n".join(lines), agree, compared

@@ -1,0 +1,61 @@
+"""The flags several commands share: the model, the output directory, the mission and the current model."""
+
+from __future__ import annotations
+
+import argparse
+
+from uvms_jax.types import CURRENT_MODELS  # noqa: F401  (the one list; re-exported)
+
+METHODS = ("rk4", "rk2", "euler")          # the integrators (= uvms_jax.integrators; no jax import here)
+DEFAULT_METHOD = "rk2"                      # Heun's method
+DEFAULT_SUBSTEPS = 1
+
+
+def common(p: argparse.ArgumentParser, model=True):
+    """--preset/--model/--hydro (model=True), --x64, --out, --quiet, --no-cache."""
+    if model:
+        g = p.add_argument_group("model")
+        g.add_argument("--preset", default=None,
+                       help="built-in model: phoenix_smart3s (default), romeo_maris, bluerov2_heavy_alpha5")
+        g.add_argument("--model", default=None, metavar="FILE",
+                       help="a model file instead of a preset: TOML in the preset format "
+                            "(docs/formats.md#model), or a URDF ending in .urdf (docs/formats.md#urdf)")
+        g.add_argument("--hydro", default=None, metavar="FILE",
+                       help="TOML side file of hydrodynamic parameters for --model FILE.urdf "
+                            "(docs/formats.md#hydro)")
+    p.add_argument("--x64", action="store_true", help="run in float64 (validation path; default float32)")
+    p.add_argument("--out", default=None, metavar="DIR", help="output directory")
+    p.add_argument("--quiet", action="store_true", help="print only errors")
+    p.add_argument("--no-cache", action="store_true",
+                   help="do not use the persistent compilation cache (also UVMS_NO_CACHE=1)")
+
+
+def current_model_flag(p: argparse.ArgumentParser):
+    """--current-model, on every mission command."""
+    p.add_argument("--current-model", default=None, choices=CURRENT_MODELS,
+                   help="how the water current acts: fossen (default: relative velocity in damping and "
+                        "Coriolis, plus the added-mass and Froude-Krylov forces of the flow's "
+                        "acceleration) | relative (the paper's and Simurv's reading: through the relative "
+                        "velocity only)")
+
+
+def mission_flags(p: argparse.ArgumentParser, controller_help="proposed (default) | pid | smc | robust"):
+    """--scenario, --controller, --gains, --duration, --current-model."""
+    p.add_argument("--scenario", default="S2", help="S1 | S2 | S3 (default S2)")
+    p.add_argument("--controller", default="proposed", help=controller_help)
+    p.add_argument("--gains", default=None, metavar="FILE",
+                   help="gains TOML: tables [proposed] [pid] [smc] [robust] [joints]; "
+                        "missing gains keep the paper's values (docs/formats.md#gains)")
+    p.add_argument("--duration", type=float, default=None, help="mission length [s] (default: the scenario's 50 s)")
+    current_model_flag(p)
+
+
+def distributed_flags(p: argparse.ArgumentParser):
+    """--distributed and its --coordinator/--num-processes/--process-id (sweep, montecarlo)."""
+    p.add_argument("--distributed", action="store_true",
+                   help="several hosts: call jax.distributed.initialize() first (auto-detected on a "
+                        "cluster, or --coordinator/--num-processes/--process-id); run the same "
+                        "command on every host, process 0 writes --out")
+    p.add_argument("--coordinator", default=None, metavar="HOST:PORT", help="with --distributed")
+    p.add_argument("--num-processes", type=int, default=None, help="with --distributed")
+    p.add_argument("--process-id", type=int, default=None, help="with --distributed")

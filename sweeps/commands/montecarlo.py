@@ -1,0 +1,188 @@
+"""`uvms montecarlo`: one gain set (per controller) under sampled uncertainty.
+
+The uncertainty spec (`--uncertainty FILE`, docs/formats.md#uncertainty; parsed and drawn by
+`sweeps.config.uncertainty`, applied by `uvms_jax.uncertainty.perturb`) names a
+distribution per model quantity and a spread per disturbance quantity; without a file
+the documented default is used. All controllers see the same draws. --controllers (or its
+synonym --controller) names the controllers, comma-separated (default proposed).
+
+Writes samples.csv (one row per sample and controller: the drawn values and J1..J8,
+loss, diverged, failed), appended and flushed per chunk of --chunk samples so a rerun
+of the same command resumes; summary.json (the contract layout for the first
+controller, and `by_controller` for all; diverged samples are counted, never averaged)
+and boxplots.png.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+
+import numpy as np
+
+from ..columns import J_NAMES
+from ..config.models import resolve_model
+from ..config.uncertainty import (DEFAULT_FAILURE, DIST_KEYS, draw_model_values, read_spec, value_cells,
+                                  value_columns)
+from ..engine import montecarlo as engine
+from ..errors import UsageError
+from ..plots import montecarlo_boxplots as _boxplots
+from .flags import common, distributed_flags, mission_flags
+
+
+def add_parser(sub):
+    """The `uvms montecarlo` subcommand and its flags."""
+    mc = sub.add_parser("montecarlo", help="one gain set under sampled uncertainty: samples.csv, summary.json",
+                        formatter_class=argparse.RawDescriptionHelpFormatter,
+                        description="Stress the controllers' gains (the paper's, or --gains FILE) under sampled\n"
+                                    "model errors (mass, added mass, damping, COM/COB, an end-effector payload)\n"
+                                    "and disturbances (current amplitude and phase, Gauss-Markov current, sensor\n"
+                                    "noise, initial pose), every controller on the same draws. --uncertainty FILE\n"
+                                    "names a distribution per quantity (docs/formats.md#uncertainty); without it\n"
+                                    "the default spec listed there. Writes samples.csv, summary.json and\n"
+                                    "boxplots.png to --out (default runs/montecarlo).",
+                        epilog="Example (8 samples on S1, 2 s missions):\n"
+                               "  uvms montecarlo --uncertainty docs/examples/uncertainty.toml --scenario S1 "
+                               "--duration 2 --out runs/example-mc\n\n"
+                               "Input files (model, gains, uncertainty): docs/formats.md")
+    common(mc)
+    mission_flags(mc, controller_help="synonym of --controllers")
+    mc.set_defaults(controller=None)           # --controller / --controllers: see controllers_of
+    mc.add_argument("--controllers", default=None,
+                    help="comma-separated controllers on the same draws (default proposed; "
+                         "--controller is a synonym)")
+    mc.add_argument("--uncertainty", default=None, metavar="FILE",
+                    help="uncertainty spec TOML (docs/formats.md#uncertainty; default: the spec listed there)")
+    mc.add_argument("--samples", type=int, default=None, help="number of samples (default: the spec's, or 64)")
+    mc.add_argument("--seed", type=int, default=None, help="seed of the draws (default: the spec's, or 0)")
+    mc.add_argument("--chunk", type=int, default=64, help="samples per compiled batch and per flush (default 64)")
+    distributed_flags(mc)
+    return mc
+
+@dataclasses.dataclass
+class Study:
+    """A Monte Carlo study as the flags and the spec define it (host-side, validated)."""
+    unc: dict                 # {quantity: (distribution, parameters)}
+    samples: int
+    seed: int
+    failure: dict             # {J name: threshold}
+    controllers: list
+
+    @staticmethod
+    def from_args(args) -> "Study":
+        from ..engine.mission import CONTROLLERS
+        unc, mc = read_spec(args.uncertainty)
+        samples = args.samples if args.samples is not None else mc.get("samples", 64)
+        if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
+            raise UsageError(f"--samples must be a positive integer, got {samples!r}")
+        failure = dict(DEFAULT_FAILURE if args.uncertainty is None else mc.get("failure", {}))
+        for k, thr in failure.items():
+            if k not in J_NAMES or isinstance(thr, bool) or not isinstance(thr, (int, float)) or not math.isfinite(thr):
+                raise UsageError(f"[montecarlo.failure].{k}: expected J1..J8 = a finite threshold")
+        if args.chunk < 1:
+            raise UsageError(f"--chunk must be >= 1, got {args.chunk}")
+        seed = args.seed if args.seed is not None else int(mc.get("seed", 0))
+        return Study(unc, samples, seed, failure, controllers_of(args, CONTROLLERS))
+
+    def resolved(self, args, model) -> dict:
+        return {"scenario": args.scenario, "controllers": self.controllers, "gains": args.gains,
+                "duration": args.duration, "samples": self.samples, "seed": self.seed, "model": model.name,
+                "x64": bool(args.x64), "current_model": args.current_model or "fossen", "failure": self.failure,
+                "uncertainty": {k: [v[0], v[1]] for k, v in self.unc.items()}}
+
+
+def run(args) -> int:
+    import jax.numpy as jnp
+    from uvms_jax import health, scenarios
+    from ..columns import TAIL, health_cells, sat_columns, settle_tolerance, write_units
+    from ..config.gains import as_tables
+    from ..engine.mission import CONTROLLERS, build
+    from ..output import model_info, run_info
+    from ..store import Store, check_out, process_out
+    study = Study.from_args(args)
+    out = check_out(args.out or "runs/montecarlo")
+    say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
+    with Store.open(process_out(out), "montecarlo") as store:
+        dtype = jnp.float64 if args.x64 else jnp.float32
+        base = resolve_model(args)
+        values = draw_model_values(study.unc, study.samples, np.random.default_rng(study.seed))
+        spec = scenarios.DisturbanceSpec(**{k: study.unc[k][1]["value"] for k in DIST_KEYS if k in study.unc})
+        missions = {c: build(base, args.scenario, c, args.gains, args.duration, dtype, args.current_model)
+                    for c in CONTROLLERS}
+        actuators = health.actuator_names(missions[study.controllers[0]].model)
+        flags = ["settled"] + sat_columns(actuators) + TAIL             # health_cells' keys
+        header = ["sample", "controller"] + value_columns(values) + J_NAMES + ["loss", "diverged", "failed"] + flags
+        store.resolved = study.resolved(args, base)
+        done = store.table("samples.csv", header)
+        gains = {c: as_tables({c: missions[c].gains.vehicle, "joints": missions[c].gains.joints})
+                 for c in study.controllers}
+        manifest = {**model_info(args, base), "gains": gains, "chunk": args.chunk,
+                    "settle_tolerance": settle_tolerance(),
+                    **run_info(args), "complete": False}
+        store.write_manifest(manifest)
+        write_units(store.path, {"samples.csv": header})
+        steps = int(missions[study.controllers[0]].scenario.steps)
+        say(f"uvms montecarlo: {study.samples} samples x {', '.join(study.controllers)} on {args.scenario}"
+            + (f"; resuming after row {done}" if done else "") + "; compiling (or loading from the cache) ...")
+        for c, lo, hi, (J, div, h) in engine.chunks(study, missions, values, spec, min(args.chunk, study.samples),
+                                              done, dtype):
+            _, failed, loss = engine.summarise(J, div, study.failure)
+            rows = []
+            for i in range(hi - lo):
+                hc = health_cells(h[i], div[i], steps, actuators)
+                rows.append([lo + i, c] + value_cells(values, lo + i) + list(J[i])
+                            + [float(loss[i]), bool(div[i]), bool(failed[i])] + [hc[k] for k in flags])
+            store.append("samples.csv", rows)
+            say(f"  {c}: samples {hi}/{study.samples}")
+        _finish(store, study, manifest, say)
+    return 0
+
+
+def _finish(store, study, manifest, say):
+    """summary.json, boxplots.png and the complete manifest from samples.csv."""
+    from ..output import write_json
+    out = store.path
+    rows = _read(out / "samples.csv")
+    by_ctrl = {}
+    for c in study.controllers:
+        sel = [r for r in rows if r["controller"] == c]
+        J = np.array([[float(r[n]) for n in J_NAMES] for r in sel])
+        div = np.array([r["diverged"] == "true" for r in sel])
+        by_ctrl[c], _, _ = engine.summarise(J, div, study.failure)
+        by_ctrl[c]["settled"] = int(sum(r["settled"] == "true" for r in sel))
+        s_ = by_ctrl[c]
+        say(f"  {c}: failure rate {s_['failure_rate']:.3f}, diverged {s_['diverged']}/{study.samples}, "
+            f"settled {s_['settled']}/{study.samples}, loss q50 {s_['loss']['q50']}, J7 q95 {s_['J7']['q95']}")
+    c0 = study.controllers[0]
+    write_json(out / "summary.json", {**by_ctrl[c0], "controller": c0, "by_controller": by_ctrl})
+    manifest["complete"] = True
+    store.write_manifest(manifest)
+    _boxplots(out, rows, study.controllers)
+    say(f"wrote {out}/samples.csv, summary.json, boxplots.png")
+
+
+def controllers_of(args, known):
+    """The controllers named by --controllers or its synonym --controller (comma-separated;
+    default proposed); giving both, naming none, an unknown name or a repeat is a UsageError."""
+    given = [(f, getattr(args, f.lstrip("-").replace("-", "_"), None)) for f in ("--controllers", "--controller")]
+    given = [(f, v) for f, v in given if v is not None]
+    if len(given) == 2:
+        raise UsageError("give --controllers or --controller (the same flag), not both")
+    flag, text = given[0] if given else ("--controllers", "proposed")
+    ctrls = [c.strip() for c in text.split(",") if c.strip()]
+    if not ctrls:
+        raise UsageError(f"{flag}: name at least one controller (choose from {', '.join(known)})")
+    for c in ctrls:
+        if c not in known:
+            raise UsageError(f"{flag}: unknown controller {c!r} (choose from {', '.join(known)})")
+    if len(set(ctrls)) != len(ctrls):
+        raise UsageError(f"{flag}: a controller is named twice ({text})")
+    return ctrls
+
+
+def _read(path):
+    import csv
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+

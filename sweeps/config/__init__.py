@@ -1,0 +1,1 @@
+"""Input files and flags -> data: models, gains, sweep designs, uncertainty specs, tune configs."""

@@ -1,0 +1,117 @@
+"""Tune configs: the settings of `uvms tune` from its defaults, a `--config` TOML ([tune] and
+[tune.gains.NAME], docs/formats.md#tune) and its flags (flags win), validated."""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+
+from uvms_jax.types import CURRENT_MODELS
+
+from ..columns import J_NAMES
+from ..errors import UsageError
+
+# flags that a [tune] table may set, with their defaults (None: required elsewhere / computed)
+DEFAULTS = {
+    "scenario": "S2", "controller": "proposed", "gains": None, "duration": None, "seeds": 8, "seed": 0,
+    "steps": 60, "lr": 0.1, "optimizer": "adam", "schedule": "cosine", "clip": 1.0, "mode": "reverse",
+    "checkpoint": 1, "free": None, "tie": "axis", "weights": "J1=1,J2=1,J3=1,J4=1,J5=1,J6=1",
+    "risk": "mean", "cvar_alpha": 0.25, "stability_weight": 10.0, "margin_fraction": 0.1, "r_max": None,
+    "eps_theta": 1e8, "patience": 15, "time_limit": None, "holdout": 64, "baselines": "",
+    "budget_factor": 5.0, "population": 16, "pareto": 0, "uncertainty": None, "current_model": "fossen",
+}
+
+
+def resolve(args) -> dict:
+    """The run's settings: defaults < [tune] of --config < flags; validated (UsageError)."""
+    cfg, gain_opts = dict(DEFAULTS), {}
+    if args.config:
+        try:
+            data = tomllib.loads(Path(args.config).read_text())
+        except FileNotFoundError:
+            raise UsageError(f"{args.config}: no such config file") from None
+        except tomllib.TOMLDecodeError as e:
+            raise UsageError(f"{args.config}: malformed TOML ({e})") from None
+        tune = data.get("tune", {})
+        if set(data) - {"tune"} or not isinstance(tune, dict):
+            raise UsageError(f"{args.config}: expected one [tune] table")
+        gain_opts = tune.pop("gains", {})
+        for k, v in tune.items():
+            if k not in DEFAULTS:
+                raise UsageError(f"{args.config}: [tune].{k}: unknown setting (expected {', '.join(DEFAULTS)})")
+            cfg[k] = ",".join(map(str, v)) if isinstance(v, list) and k in ("free", "baselines", "scenario") else v
+    for k in DEFAULTS:
+        v = getattr(args, k, None)
+        if v is not None:
+            cfg[k] = v
+    for k in ("seeds", "steps", "patience", "holdout", "population"):
+        v = cfg[k]
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise UsageError(f"--{k.replace('_', '-')} must be a positive integer, got {v!r}")
+    if isinstance(cfg["checkpoint"], bool):                            # TOML checkpoint = true | false
+        cfg["checkpoint"] = int(cfg["checkpoint"])
+    if not isinstance(cfg["checkpoint"], int) or not 0 <= cfg["checkpoint"] <= 8:
+        raise UsageError(f"--checkpoint must be an integer from 0 to 8 (levels), got {cfg['checkpoint']!r}")
+    if cfg["population"] < 4:
+        raise UsageError(f"--population must be at least 4 (CMA-ES needs 2 parents), got {cfg['population']}")
+    if isinstance(cfg["pareto"], bool) or not isinstance(cfg["pareto"], int) or cfg["pareto"] < 0 or cfg["pareto"] == 1:
+        raise UsageError(f"--pareto must be 0 (off) or an integer >= 2, got {cfg['pareto']!r}")
+    for k in ("lr", "clip", "budget_factor", "eps_theta"):
+        v = cfg[k]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
+            raise UsageError(f"--{k.replace('_', '-')} must be a positive number, got {v!r}")
+    for k in ("duration", "time_limit", "r_max"):
+        v = cfg[k]
+        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0)):
+            raise UsageError(f"--{k.replace('_', '-')} must be a positive number, got {v!r}")
+    if cfg["current_model"] not in CURRENT_MODELS:
+        raise UsageError(f"--current-model must be one of {', '.join(CURRENT_MODELS)}, got {cfg['current_model']!r}")
+    cfg["weights"] = parse_weights(cfg["weights"])
+    cfg["scenarios"] = [s.strip() for s in str(cfg["scenario"]).split(",") if s.strip()]
+    cfg["free"] = None if not cfg["free"] else [s.strip() for s in str(cfg["free"]).split(",") if s.strip()]
+    cfg["baselines"] = [s.strip() for s in str(cfg["baselines"] or "").split(",") if s.strip()]
+    from tuning.baselines import METHODS
+    for b in cfg["baselines"]:
+        if b not in METHODS:
+            raise UsageError(f"--baselines: unknown method {b!r} (choose from {', '.join(METHODS)})")
+    cfg["gain_options"] = gain_options(gain_opts, args.config)
+    return cfg
+
+
+def parse_weights(text) -> list:
+    """'J1=1,J8=1e-5' (or a {J: w} table) -> 8 weights (unnamed: 0)."""
+    w = [0.0] * 8
+    items = text.items() if isinstance(text, dict) else (
+        (p.split("=", 1) if "=" in p else (p, None)) for p in str(text).split(",") if p.strip())
+    for name, val in items:
+        name = name.strip()
+        if name not in J_NAMES:
+            raise UsageError(f"--weights: unknown index {name!r} (J1..J8)")
+        try:
+            x = float(val)
+        except (TypeError, ValueError):
+            raise UsageError(f"--weights: {name} needs a number, e.g. {name}=1") from None
+        if not (math.isfinite(x) and x >= 0):
+            raise UsageError(f"--weights: {name} must be finite and >= 0, got {val}")
+        w[J_NAMES.index(name)] = x
+    if not any(w):
+        raise UsageError("--weights: at least one weight must be > 0")
+    return w
+
+
+def gain_options(raw: dict, where) -> dict:
+    """[tune.gains.NAME] tables -> {name: GainOption}."""
+    from tuning.params import GainOption
+    out = {}
+    if not isinstance(raw, dict):
+        raise UsageError(f"{where}: [tune.gains] must be a table of tables")
+    for name, t in raw.items():
+        if not isinstance(t, dict):
+            raise UsageError(f"{where}: [tune.gains.{name}] must be a table")
+        bad = set(t) - {"tie", "min", "max", "transform"}
+        if bad:
+            raise UsageError(f"{where}: [tune.gains.{name}].{sorted(bad)[0]}: unknown key (tie, min, max, transform)")
+        out[name] = GainOption(tie=t.get("tie", "axis"), lower=t.get("min", 0.0), upper=t.get("max", math.inf),
+                               transform=t.get("transform", "log"))
+    return out
