@@ -241,3 +241,37 @@ def test_two_runs_into_one_out_one_refused_one_complete(capsys, tmp_path):
     _, rows = _rows(out / "samples.csv")
     assert sorted((r["controller"], r["sample"]) for r in rows) == sorted(
         (c, str(i)) for c in ("proposed", "smc") for i in range(3))
+
+
+def test_two_processes_with_jax_distributed(two_controllers, tmp_path):
+    """`uvms montecarlo --distributed` on 2 processes (jax.distributed over loopback, 1 device
+    each) gives the single-process samples.csv: the same draws and rows (process 0 writes
+    --out, process 1 a scratch copy below it); J to float32 precision (the children run
+    float32, this process float64)."""
+    import os
+    import socket
+    import subprocess
+    import sys
+    root = Path(__file__).resolve().parents[1]
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    env = {k: v for k, v in os.environ.items() if k != "UVMS_NO_CACHE"}
+    env.update(JAX_COMPILATION_CACHE_DIR=str(tmp_path / "cache"), PYTHONPATH=str(root),
+               XLA_FLAGS="--xla_force_host_platform_device_count=1")
+    out = tmp_path / "dist"
+    argv = ["montecarlo", *MC_FLAGS, "--controllers", "proposed,smc", "--out", str(out), "--distributed",
+            "--coordinator", f"127.0.0.1:{port}", "--num-processes", "2"]
+    procs = [subprocess.Popen([sys.executable, "-m", "sweeps.cli", *argv, "--process-id", str(i)], env=env, cwd=root)
+             for i in range(2)]
+    for p in procs:
+        assert p.wait(timeout=300) == 0
+    header, ref = _rows(two_controllers / "samples.csv")
+    for path in (out / "samples.csv", out / ".process-1" / "samples.csv"):
+        h, rows = _rows(path)
+        assert h == header and len(rows) == len(ref)
+        for a, b in zip(rows, ref):
+            assert [a[k] for k in header[:2 + len(VALUES)]] == [b[k] for k in header[:2 + len(VALUES)]]
+            np.testing.assert_allclose([float(a[f"J{i}"]) for i in range(1, 9)],
+                                       [float(b[f"J{i}"]) for i in range(1, 9)], rtol=1e-5)
+            assert (a["diverged"], a["settled"]) == (b["diverged"], b["settled"])

@@ -12,7 +12,7 @@ import pytest
 
 import uvms_jax as u
 from uvms_jax.io import PRESETS
-from uvms_jax.urdf import export_urdf
+from uvms_jax.urdf_export import export_urdf
 
 import pinocchio as pin             # in the [test] extra: a missing install fails, not skips
 

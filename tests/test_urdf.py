@@ -10,7 +10,8 @@ import pytest
 import uvms_jax as u
 from sweeps.cli import main
 from uvms_jax.io import DEFAULT_PRESET, PRESETS, ModelError
-from uvms_jax.urdf import export_urdf, load_urdf, rot_to_rpy
+from uvms_jax.urdf import load_urdf
+from uvms_jax.urdf_export import export_urdf, rot_to_rpy
 
 AVAILABLE = list(PRESETS)          # every shipped preset: a missing data file fails, not skips
 ROUND_TRIP_TOL = 1e-12   # floats are printed with repr; only rpy <-> matrix costs ~1e-16

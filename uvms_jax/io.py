@@ -113,6 +113,21 @@ def shift_spatial(I6, R, p):
     return X.T @ I6 @ X
 
 
+def _merge_bodies(parts):
+    """Combine (mass, com, inertia about COM) in one frame -> one body (parallel axes)."""
+    if len(parts) == 1:
+        return parts[0]
+    m = sum(p[0] for p in parts)
+    if m <= 0:
+        return 0.0, np.zeros(3), np.zeros((3, 3))
+    c = sum(p[0] * p[1] for p in parts) / m
+    I = np.zeros((3, 3))
+    for mi, ci, Ii in parts:
+        S = _skew(ci - c)
+        I += Ii - mi * S @ S
+    return m, c, I
+
+
 class _Table:
     """Typed access to one TOML table, with errors that name the field."""
 
@@ -282,7 +297,75 @@ def _build_vehicle(t: _Table, rho, gravity):
     return vehicle, tau_v, allocation, f_min, f_max
 
 
+_ARM_ROW_SHAPES = {"joint_R": (3, 3), "joint_p": (3,), "axis": (3,), "mass": (), "com": (3,),
+                   "inertia": (3, 3), "volume": (), "cob": (3,), "added_mass": (6, 6),
+                   "drag_linear": (3,), "drag_quadratic": (3,), "drag_quadratic_norm": (),
+                   "drag_point": (3,), "friction_viscous": (), "friction_coulomb": (), "q0": ()}
+
+
+def _dh_joint(L: _Table, prev_R, prev_p):
+    """Joint i of a DH arm: (joint_R, joint_p, axis) in the previous link frame, R_li (DH
+    frame i axes in link-frame coordinates) and the fixed part (R, p) before the next joint."""
+    a, alpha = L.number("a", 0.0), L.number("alpha", 0.0)
+    d, off = L.number("d", 0.0), L.number("theta_offset", 0.0)
+    jR, jp, axis = prev_R @ _rot_z(off), prev_p, np.array([0.0, 0.0, 1.0])
+    R_li = _rot_x(alpha)                   # DH frame i axes in link-frame coordinates
+    return jR, jp, axis, R_li, (R_li, np.array([a, 0.0, d]))
+
+
+def _urdf_joint(L: _Table, i, base_R, base_p, R_prev_a):
+    """Joint i of a URDF arm: (joint_R, joint_p, axis = +z) in the previous canonical link
+    frame (frame 0 in B for i = 0), R_li (URDF link-frame data -> canonical frame) and R_a
+    (canonical link frame L' = L R_a, R_a e_z = the file's axis)."""
+    jR = _rotation(L, "origin_R", "origin_rpy")
+    jp = L.array("origin_xyz", [(3,)], default=np.zeros(3))
+    if i == 0:
+        jR, jp = base_R @ jR, base_p + base_R @ jp
+    else:                                  # parent given in its URDF frame L_{i-1}
+        jR, jp = R_prev_a.T @ jR, R_prev_a.T @ jp
+    axis = L.array("axis", [(3,)], default=[0.0, 0.0, 1.0])
+    nrm = np.linalg.norm(axis)
+    if nrm <= 0:
+        L._fail("axis", "zero axis")
+    # canonical link frame L' = L R_a with R_a e_z = axis, so every joint turns about +z
+    R_a = _z_to(axis / nrm)
+    jR = jR @ R_a
+    R_li = R_a.T                           # URDF link-frame data -> canonical frame
+    return jR, jp, np.array([0.0, 0.0, 1.0]), R_li, R_a
+
+
+def _link_rows(L: _Table, R_li):
+    """The body data of one link in its canonical frame (R_li: file axes -> link axes) as
+    {Arm field: value} (mass () .. q0 ()), and its tau_max."""
+    mass = L.number("mass", positive=True)
+    com = R_li @ L.array("com", [(3,)])
+    I = R_li @ L.inertia("inertia") @ R_li.T
+    I = 0.5 * (I + I.T)                        # R I R^T, symmetric to the last bit
+    vol = L.number("volume", 0.0, nonneg=True)
+    cob = R_li @ L.array("cob", [(3,)], default=L.data.get("com", np.zeros(3)))
+    if L.has("added_mass"):   # 6x6 about the link origin (dh: in DH frame i axes)
+        M_A = shift_spatial(L.matrix6("added_mass"), R_li, np.zeros(3))
+    else:
+        A6 = np.diag(np.concatenate([L.array("added_mass_linear", [(3,)], default=np.zeros(3), nonneg=True),
+                                     L.array("added_mass_angular", [(3,)], default=np.zeros(3), nonneg=True)]))
+        M_A = shift_spatial(A6, R_li, com)
+    _check_spd(M_A, f"{L.where}.added_mass")
+    row = {"mass": mass, "com": com, "inertia": I, "volume": vol, "cob": cob, "added_mass": M_A}
+    # per-axis drag coefficients follow the axes through |R| (exact for the axis
+    # permutations of DH alphas of 0, ±pi/2, pi and of URDF axes along ±x, ±y, ±z)
+    row["drag_linear"] = np.abs(R_li) @ L.array("drag_linear", [(3,)], default=np.zeros(3), nonneg=True)
+    row["drag_quadratic"] = np.abs(R_li) @ L.array("drag_quadratic", [(3,)], default=np.zeros(3), nonneg=True)
+    row["drag_quadratic_norm"] = L.number("drag_quadratic_norm", 0.0, nonneg=True)
+    row["drag_point"] = R_li @ L.array("drag_point", [(3,)], default=L.data.get("com", np.zeros(3)))
+    row["friction_viscous"] = L.number("friction_viscous", 0.0, nonneg=True)
+    row["friction_coulomb"] = L.number("friction_coulomb", 0.0, nonneg=True)
+    row["q0"] = L.number("q0", 0.0)
+    return row, L.number("tau_max", math.inf, positive=True)
+
+
 def _build_arm(arm_spec, source):
+    """The `Arm` of an [arm] table (links base to tip, every joint about +z of its canonical
+    link frame) and the joint torque limits tau_max (n,)."""
     t = _Table(arm_spec, f"{source}: [arm]")
     kin = arm_spec.get("kinematics", "dh")
     if kin not in ("dh", "urdf"):
@@ -292,80 +375,28 @@ def _build_arm(arm_spec, source):
         raise ModelError(f"{t.where}.link: expected an array of tables [[arm.link]]")
     base_R = _rpy(t.array("base_rpy", [(3,)], default=np.zeros(3)))
     base_p = t.array("base_xyz", [(3,)], default=np.zeros(3))
-    rows = {k: [] for k in ("joint_R", "joint_p", "axis", "mass", "com", "inertia", "volume", "cob",
-                            "added_mass", "drag_linear", "drag_quadratic", "drag_quadratic_norm",
-                            "drag_point", "friction_viscous", "friction_coulomb", "q0")}
+    rows = {k: [] for k in _ARM_ROW_SHAPES}
     tau_q = []
-    prev_R, prev_p = base_R, base_p          # fixed part before the next joint's rotation
+    prev = (base_R, base_p)                  # fixed part before the next joint's rotation (dh)
     R_prev_a = np.eye(3)
     for i, spec in enumerate(links):
         L = _Table(spec, f"{t.where}.link[{i}]")
         if kin == "dh":
-            a, alpha = L.number("a", 0.0), L.number("alpha", 0.0)
-            d, off = L.number("d", 0.0), L.number("theta_offset", 0.0)
-            jR, jp, axis = prev_R @ _rot_z(off), prev_p, np.array([0.0, 0.0, 1.0])
-            R_li = _rot_x(alpha)                   # DH frame i axes in link-frame coordinates
-            prev_R, prev_p = R_li, np.array([a, 0.0, d])
+            jR, jp, axis, R_li, prev = _dh_joint(L, *prev)
         else:
-            jR = _rotation(L, "origin_R", "origin_rpy")
-            jp = L.array("origin_xyz", [(3,)], default=np.zeros(3))
-            if i == 0:
-                jR, jp = base_R @ jR, base_p + base_R @ jp
-            else:                                  # parent given in its URDF frame L_{i-1}
-                jR, jp = R_prev_a.T @ jR, R_prev_a.T @ jp
-            axis = L.array("axis", [(3,)], default=[0.0, 0.0, 1.0])
-            nrm = np.linalg.norm(axis)
-            if nrm <= 0:
-                L._fail("axis", "zero axis")
-            # canonical link frame L' = L R_a with R_a e_z = axis, so every joint turns about +z
-            R_a = _z_to(axis / nrm)
-            jR = jR @ R_a
-            R_li = R_a.T                           # URDF link-frame data -> canonical frame
-            R_prev_a = R_a
-            axis = np.array([0.0, 0.0, 1.0])
-        mass = L.number("mass", positive=True)
-        com = R_li @ L.array("com", [(3,)])
-        I = R_li @ L.inertia("inertia") @ R_li.T
-        I = 0.5 * (I + I.T)                        # R I R^T, symmetric to the last bit
-        vol = L.number("volume", 0.0, nonneg=True)
-        cob = R_li @ L.array("cob", [(3,)], default=L.data.get("com", np.zeros(3)))
-        if L.has("added_mass"):   # 6x6 about the link origin (dh: in DH frame i axes)
-            M_A = shift_spatial(L.matrix6("added_mass"), R_li, np.zeros(3))
-        else:
-            A6 = np.diag(np.concatenate([L.array("added_mass_linear", [(3,)], default=np.zeros(3), nonneg=True),
-                                         L.array("added_mass_angular", [(3,)], default=np.zeros(3), nonneg=True)]))
-            M_A = shift_spatial(A6, R_li, com)
-        _check_spd(M_A, f"{L.where}.added_mass")
-        rows["joint_R"].append(jR)
-        rows["joint_p"].append(jp)
-        rows["axis"].append(axis)
-        rows["mass"].append(mass)
-        rows["com"].append(com)
-        rows["inertia"].append(I)
-        rows["volume"].append(vol)
-        rows["cob"].append(cob)
-        rows["added_mass"].append(M_A)
-        # per-axis drag coefficients follow the axes through |R| (exact for the axis
-        # permutations of DH alphas of 0, ±pi/2, pi and of URDF axes along ±x, ±y, ±z)
-        rows["drag_linear"].append(np.abs(R_li) @ L.array("drag_linear", [(3,)], default=np.zeros(3), nonneg=True))
-        rows["drag_quadratic"].append(np.abs(R_li) @ L.array("drag_quadratic", [(3,)], default=np.zeros(3), nonneg=True))
-        rows["drag_quadratic_norm"].append(L.number("drag_quadratic_norm", 0.0, nonneg=True))
-        rows["drag_point"].append(R_li @ L.array("drag_point", [(3,)], default=L.data.get("com", np.zeros(3))))
-        rows["friction_viscous"].append(L.number("friction_viscous", 0.0, nonneg=True))
-        rows["friction_coulomb"].append(L.number("friction_coulomb", 0.0, nonneg=True))
-        rows["q0"].append(L.number("q0", 0.0))
-        tau_q.append(L.number("tau_max", math.inf, positive=True))
+            jR, jp, axis, R_li, R_prev_a = _urdf_joint(L, i, base_R, base_p, R_prev_a)
+        body, tau_max = _link_rows(L, R_li)
+        for k, v in dict(joint_R=jR, joint_p=jp, axis=axis, **body).items():
+            rows[k].append(v)
+        tau_q.append(tau_max)
     if kin == "dh":
-        tool_R, tool_p = prev_R, prev_p
+        tool_R, tool_p = prev
     else:
         tool_R = R_prev_a.T @ _rotation(t, "tool_R", "tool_rpy")
         tool_p = R_prev_a.T @ t.array("tool_xyz", [(3,)], default=np.zeros(3))
     n = len(links)
-    shapes = {"joint_R": (0, 3, 3), "joint_p": (0, 3), "axis": (0, 3), "mass": (0,), "com": (0, 3),
-              "inertia": (0, 3, 3), "volume": (0,), "cob": (0, 3), "added_mass": (0, 6, 6),
-              "drag_linear": (0, 3), "drag_quadratic": (0, 3), "drag_quadratic_norm": (0,),
-              "drag_point": (0, 3), "friction_viscous": (0,), "friction_coulomb": (0,), "q0": (0,)}
-    leaves = {k: _leaf(np.array(v, dtype=float) if n else np.zeros(shapes[k])) for k, v in rows.items()}
+    leaves = {k: _leaf(np.array(v, dtype=float) if n else np.zeros((0,) + _ARM_ROW_SHAPES[k]))
+              for k, v in rows.items()}
     arm = Arm(**leaves, tool_R=_leaf(tool_R), tool_p=_leaf(tool_p))
     return arm, np.array(tau_q, dtype=float)
 

@@ -35,6 +35,7 @@ compiled program.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any, Callable, NamedTuple
 
 import jax
@@ -152,6 +153,157 @@ def _error(model, scn, x, ref, tip_ref):
     return jnp.where(scn.tip_task > 0.5, e_tip, pose_error(ref.p, ref.quat, x.p, x.quat))
 
 
+@dataclasses.dataclass(frozen=True)
+class _Loop:
+    """The closed loop of one `simulate` call (host-side; the arrays inside are traced):
+    the problem and options as `simulate` takes them, in the model's dtype, and what is
+    derived once: dt (), q0 (n,), p_tip0 (3, *b) the tip position at t = 0 (inertial
+    frame; None for kind "vehicle"), nb the number of batch axes, mixed (kind "mixed"),
+    key_meas / key_gm the measurement and current noise streams (None without dist)."""
+    model: Model
+    controller: Controller
+    gains: Any
+    nominal: Any
+    scn: scenarios.Scenario
+    dist: scenarios.Disturbance | None
+    planner: Planner | None
+    planner_params: Any
+    method: str
+    substeps: int
+    record: bool
+    smooth: bool
+    sat_width: Any
+    delta: Any
+    width_max: Any
+    bound: Any
+    dtype: Any
+    dt: jax.Array
+    q0: jax.Array
+    p_tip0: jax.Array | None
+    nb: int
+    mixed: bool
+    key_meas: jax.Array | None
+    key_gm: jax.Array | None
+
+    def refs(self, t):
+        """(Reference, TipReference or None) of the scenario at t."""
+        ref = scenarios.reference(self.scn, t, self.q0)
+        return ref, (scenarios.tip_reference(self.scn, t, self.p_tip0) if self.p_tip0 is not None else None)
+
+    def measured(self, x, k):
+        """The state the controller sees at period k: x, or x plus draw k of the noise."""
+        if self.dist is None:
+            return x
+        return scenarios.measure(x, self.dist, jax.random.fold_in(self.key_meas, k))
+
+    def plan_step(self, plan, meas, ref, tip_ref):
+        """The planner's reference; on a mixed program's vehicle lanes the scenario's, with
+        the planner state held."""
+        ref_p, plan_new = self.planner.step(self.planner_params, plan, self.model, meas, ref, tip_ref, self.dt)
+        if not self.mixed:
+            return ref_p, plan_new
+        on = self.scn.tip_task > 0.5
+        return _keep(~on, ref, ref_p), _keep(~on, plan, plan_new)
+
+
+def _setup(model: Model, scn, dist, steps, q0, state0, planner, **problem):
+    """The problem in the model's dtype: (_Loop, initial state x0 (leaves (..., *b)),
+    steps). `problem`: the other fields of _Loop that `simulate` passes through."""
+    dtype = jnp.result_type(model.vehicle.mass)
+    scn = cast(scn, dtype)
+    dist = None if dist is None else cast(dist, dtype)
+    steps = scn.steps if steps is None else int(steps)
+    dt = jnp.asarray(scn.dt, dtype)
+    q0 = jnp.zeros(model.n_joints, dtype) if q0 is None else jnp.asarray(q0, dtype)
+    x0 = scenarios.initial_state(scn, q0, dist) if state0 is None else cast(state0, dtype)
+    nb = _batch_ndim(x0)
+    tip = scn.kind != "vehicle"              # "tip", or "mixed" (each lane's tip_task decides)
+    mixed = scn.kind == scenarios.MIXED
+    if mixed and planner is None:
+        raise ValueError('a scenario of kind "mixed" needs the planner of its tip lanes')
+    p_tip0 = kinematics.end_effector_pose(model, x0)[1] if tip else None
+    key_meas = key_gm = None
+    if dist is not None:
+        key_meas, key_gm = jax.random.split(dist.key)
+    loop = _Loop(model=model, scn=scn, dist=dist, planner=planner, dtype=dtype, dt=dt, q0=q0,
+                 p_tip0=p_tip0, nb=nb, mixed=mixed, key_meas=key_meas, key_gm=key_gm, **problem)
+    return loop, x0, steps
+
+
+def _initial_carry(lp: _Loop, x0: State, steps: int) -> Carry:
+    """The Carry at t = 0: x0, the controller's (and planner's) initial state from
+    measurement 0 with τ_applied = 0 (6 + n, *b), zero metrics and health, the current's
+    Gauss–Markov state gm_x0 (3,), not diverged (t_diverged = the horizon)."""
+    model, dist, dtype = lp.model, lp.dist, lp.dtype
+    nv = model.nv
+    tau0 = jnp.zeros((nv,) + x0.nu.shape[1:], dtype)
+    t0 = jnp.zeros((), dtype)
+    ref0, tip0 = lp.refs(t0)
+    meas0 = Measurement(state=lp.measured(x0, 0), tau_applied=tau0)
+    plan0 = None if lp.planner is None else lp.planner.init(lp.planner_params, model, meas0, ref0, tip0)
+    if lp.planner is not None:
+        ref0, _ = lp.plan_step(plan0, meas0, ref0, tip0)
+    ctrl0 = lp.controller.init(lp.gains, lp.nominal, meas0, ref0)
+    gm0 = jnp.zeros(3, dtype) if dist is None else dist.gm_x0
+    false = jnp.zeros(x0.nu.shape[1:], bool)
+    return Carry(state=x0, ctrl=ctrl0, plan=plan0, tau=tau0, acc=metrics_init(like=x0.p),
+                 health=health.init(model, x0.p), gm=gm0,
+                 t=t0, diverged=false, t_diverged=jnp.full(false.shape, steps * lp.scn.dt, dtype))
+
+
+def _sample(model: Model, x: State, ref, e, cur, tau_cmd, tau, ctrl, div, t) -> Trajectory:
+    """The Trajectory sample of period t: x and ref (inertial frame, quaternions also as
+    zyx Euler angles), the tip position (3,), e (6,), the current velocity (3,), τ_cmd and
+    τ applied (6 + n,), the controller state and the divergence flag."""
+    R_E_p = kinematics.end_effector_pose(model, x)[1]
+    return Trajectory(t=t, p=x.p, quat=x.quat, euler=sp.quat_to_euler(x.quat), nu=x.nu, q=x.q,
+                      qd=x.qd, ref_p=ref.p, ref_quat=ref.quat, ref_euler=sp.quat_to_euler(ref.quat),
+                      ref_nu=ref.nu,
+                      ref_q=ref.q, tip_p=R_E_p, e_pose=e, current=cur.velocity, tau_cmd=tau_cmd,
+                      tau_applied=tau, ctrl=ctrl, diverged=div)
+
+
+def _scan_body(lp: _Loop, tail0: int):
+    """The scan body (Carry at t_k, (k, t_k)) -> (Carry at t_k+1, Trajectory sample or
+    None): one control period as in the module docstring, with the divergence latch;
+    periods k >= tail0 are the health tail."""
+    model, scn, dist, dt, nb = lp.model, lp.scn, lp.dist, lp.dt, lp.nb
+
+    def body(c: Carry, xs):
+        k, t = xs
+        x = c.state
+        ref, tip_ref = lp.refs(t)
+        meas = Measurement(state=lp.measured(x, k + 1), tau_applied=c.tau)
+        plan = c.plan
+        if lp.planner is not None:
+            ref, plan = lp.plan_step(c.plan, meas, ref, tip_ref)
+        tau_cmd, ctrl = lp.controller.step(lp.gains, c.ctrl, lp.nominal, meas, ref, dt)
+        tau = saturate_smooth(model, tau_cmd, lp.sat_width) if lp.smooth else saturate(model, tau_cmd)
+        gm_k = c.gm if dist is not None else None
+        current_at = lambda s: scenarios.current(scn, s, dist, gm_k)
+        cur = current_at(t)
+        x_new = plant_step(model, x, tau, dt, current_at, lp.method, lp.substeps, t=t)
+        gm = c.gm
+        if dist is not None:
+            gm = scenarios.gm_step(dist, c.gm, jax.random.fold_in(lp.key_gm, k), dt)
+        e = _error(model, scn, x, ref, tip_ref)
+        acc = metrics_update(c.acc, e, None, tau[:6], dt, smooth=lp.smooth, delta=lp.delta,
+                             width_max=lp.width_max)
+        h = health.update(c.health, model, tau_cmd, e, k >= tail0)
+        tau_bad = ~_tree_finite(tau_cmd, nb)
+        bad = tau_bad | ~_state_ok(x_new, lp.bound, nb) | ~_tree_finite((ctrl, plan), nb)
+        div = c.diverged | bad
+        new = Carry(state=_keep(div, x, x_new), ctrl=_keep(div, c.ctrl, ctrl), plan=_keep(div, c.plan, plan),
+                    tau=_keep(div, c.tau, tau), acc=_keep(c.diverged | tau_bad, c.acc, acc),
+                    health=_keep(c.diverged | tau_bad, c.health, h),
+                    gm=_keep(div, c.gm, gm), t=t + dt, diverged=div,
+                    t_diverged=jnp.where(bad & ~c.diverged, t, c.t_diverged))
+        out = _sample(model, x, ref, e, cur, tau_cmd, tau, ctrl, div, t) if lp.record else None
+        return new, out
+
+    return body
+
+
 def simulate(model: Model, controller: Controller, gains, nominal, scn: scenarios.Scenario,
              dist: scenarios.Disturbance | None = None, *, steps: int | None = None,
              method: str = DEFAULT_METHOD, substeps: int = DEFAULT_SUBSTEPS, record: bool = False,
@@ -167,97 +319,13 @@ def simulate(model: Model, controller: Controller, gains, nominal, scn: scenario
     reverse mode (False/0 none, True/1 each period, L ≥ 2 nested segments: see
     `uvms_jax.checkpoint`). Returns (J (8,), final Carry, Trajectory or None).
     """
-    dtype = jnp.result_type(model.vehicle.mass)
-    scn = cast(scn, dtype)
-    dist = None if dist is None else cast(dist, dtype)
-    steps = scn.steps if steps is None else int(steps)
-    dt = jnp.asarray(scn.dt, dtype)
-    q0 = jnp.zeros(model.n_joints, dtype) if q0 is None else jnp.asarray(q0, dtype)
-    x0 = scenarios.initial_state(scn, q0, dist) if state0 is None else cast(state0, dtype)
-    nb = _batch_ndim(x0)
-    tip = scn.kind != "vehicle"              # "tip", or "mixed" (each lane's tip_task decides)
-    mixed = scn.kind == scenarios.MIXED
-    if mixed and planner is None:
-        raise ValueError('a scenario of kind "mixed" needs the planner of its tip lanes')
-    p_tip0 = kinematics.end_effector_pose(model, x0)[1] if tip else None
-
-    def plan_step(plan, meas, ref, tip_ref):
-        """The planner's reference; on a mixed program's vehicle lanes the scenario's, with
-        the planner state held."""
-        ref_p, plan_new = planner.step(planner_params, plan, model, meas, ref, tip_ref, dt)
-        if not mixed:
-            return ref_p, plan_new
-        on = scn.tip_task > 0.5
-        return _keep(~on, ref, ref_p), _keep(~on, plan, plan_new)
-
-    def refs(t):
-        ref = scenarios.reference(scn, t, q0)
-        return ref, (scenarios.tip_reference(scn, t, p_tip0) if tip else None)
-
-    if dist is not None:
-        key_meas, key_gm = jax.random.split(dist.key)
-
-    def measured(x, k):
-        if dist is None:
-            return x
-        return scenarios.measure(x, dist, jax.random.fold_in(key_meas, k))
-
-    nv = model.nv
-    tau0 = jnp.zeros((nv,) + x0.nu.shape[1:], dtype)
-    t0 = jnp.zeros((), dtype)
-    ref0, tip0 = refs(t0)
-    meas0 = Measurement(state=measured(x0, 0), tau_applied=tau0)
-    plan0 = None if planner is None else planner.init(planner_params, model, meas0, ref0, tip0)
-    if planner is not None:
-        ref0, _ = plan_step(plan0, meas0, ref0, tip0)
-    ctrl0 = controller.init(gains, nominal, meas0, ref0)
-    gm0 = jnp.zeros(3, dtype) if dist is None else dist.gm_x0
-    false = jnp.zeros(x0.nu.shape[1:], bool)
-    carry0 = Carry(state=x0, ctrl=ctrl0, plan=plan0, tau=tau0, acc=metrics_init(like=x0.p),
-                   health=health.init(model, x0.p), gm=gm0,
-                   t=t0, diverged=false, t_diverged=jnp.full(false.shape, steps * scn.dt, dtype))
-
-    tail0 = health.tail_start(steps)
-
-    def body(c: Carry, xs):
-        k, t = xs
-        x = c.state
-        ref, tip_ref = refs(t)
-        meas = Measurement(state=measured(x, k + 1), tau_applied=c.tau)
-        plan = c.plan
-        if planner is not None:
-            ref, plan = plan_step(c.plan, meas, ref, tip_ref)
-        tau_cmd, ctrl = controller.step(gains, c.ctrl, nominal, meas, ref, dt)
-        tau = saturate_smooth(model, tau_cmd, sat_width) if smooth else saturate(model, tau_cmd)
-        gm_k = c.gm if dist is not None else None
-        current_at = lambda s: scenarios.current(scn, s, dist, gm_k)
-        cur = current_at(t)
-        x_new = plant_step(model, x, tau, dt, current_at, method, substeps, t=t)
-        gm = c.gm
-        if dist is not None:
-            gm = scenarios.gm_step(dist, c.gm, jax.random.fold_in(key_gm, k), dt)
-        e = _error(model, scn, x, ref, tip_ref)
-        acc = metrics_update(c.acc, e, None, tau[:6], dt, smooth=smooth, delta=delta, width_max=width_max)
-        h = health.update(c.health, model, tau_cmd, e, k >= tail0)
-        tau_bad = ~_tree_finite(tau_cmd, nb)
-        bad = tau_bad | ~_state_ok(x_new, bound, nb) | ~_tree_finite((ctrl, plan), nb)
-        div = c.diverged | bad
-        new = Carry(state=_keep(div, x, x_new), ctrl=_keep(div, c.ctrl, ctrl), plan=_keep(div, c.plan, plan),
-                    tau=_keep(div, c.tau, tau), acc=_keep(c.diverged | tau_bad, c.acc, acc),
-                    health=_keep(c.diverged | tau_bad, c.health, h),
-                    gm=_keep(div, c.gm, gm), t=t + dt, diverged=div,
-                    t_diverged=jnp.where(bad & ~c.diverged, t, c.t_diverged))
-        out = None
-        if record:
-            R_E_p = kinematics.end_effector_pose(model, x)[1]
-            out = Trajectory(t=t, p=x.p, quat=x.quat, euler=sp.quat_to_euler(x.quat), nu=x.nu, q=x.q,
-                             qd=x.qd, ref_p=ref.p, ref_quat=ref.quat, ref_euler=sp.quat_to_euler(ref.quat),
-                             ref_nu=ref.nu,
-                             ref_q=ref.q, tip_p=R_E_p, e_pose=e, current=cur.velocity, tau_cmd=tau_cmd,
-                             tau_applied=tau, ctrl=ctrl, diverged=div)
-        return new, out
-
-    xs = (jnp.arange(steps, dtype=jnp.int32), jnp.arange(steps, dtype=dtype) * dt)
+    lp, x0, steps = _setup(model, scn, dist, steps, q0, state0, planner, controller=controller,
+                           gains=gains, nominal=nominal, planner_params=planner_params, method=method,
+                           substeps=substeps, record=record, smooth=smooth, sat_width=sat_width,
+                           delta=delta, width_max=width_max, bound=bound)
+    carry0 = _initial_carry(lp, x0, steps)
+    body = _scan_body(lp, health.tail_start(steps))
+    xs = (jnp.arange(steps, dtype=jnp.int32), jnp.arange(steps, dtype=lp.dtype) * lp.dt)
     # keep the measurement-noise draws of each period: rerunning the random generator in the
     # backward pass costs more kernels than reading a few saved floats
     keep_noise = jax.checkpoint_policies.save_only_these_names(scenarios.NOISE)

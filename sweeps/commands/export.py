@@ -65,14 +65,14 @@ def run(args) -> int:
         raise UsageError("export-urdf needs --out DIR (writes DIR/<model>.urdf) or --out FILE.urdf")
     directory, name = out_target(args.out)
     import jax
-    from uvms_jax import urdf
+    from uvms_jax import urdf_export
     with jax.enable_x64(True):          # float64 leaves for this model only (the default is float32)
         model = resolve_model(args)
     out = directory / (name or re.sub(r"[^\w.-]", "_", model.name or "model") + ".urdf")
     if out.is_dir():
         raise UsageError(f"--out {args.out}: {out} is a directory")
     directory.mkdir(parents=True, exist_ok=True)
-    urdf.export_urdf(model, out, hydro=not args.no_hydro)
+    urdf_export.export_urdf(model, out, hydro=not args.no_hydro)
     if not args.quiet:
         print(f"wrote {out} ({model.name}, {model.n_joints} joints)")
     return 0
