@@ -49,14 +49,6 @@ _LINK_HYDRO = ("volume", "cob", "added_mass", "added_mass_linear", "added_mass_a
 _MODEL_KEYS = ("name", "rho", "gravity", "coulomb_width")
 
 
-def __getattr__(name):
-    """`export_urdf` and `rot_to_rpy`, which moved to `urdf_export`, imported on first use."""
-    if name in ("export_urdf", "rot_to_rpy"):
-        from . import urdf_export
-        return getattr(urdf_export, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
 # --- import: parsing helpers --------------------------------------------------
 
 class _Src:

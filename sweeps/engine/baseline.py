@@ -92,10 +92,10 @@ def _quat_exp(phi):
 def _pin_model(model, gravity):
     """Pinocchio model (free-flyer root) of the exported URDF; gravity on or off."""
     import pinocchio as pin
-    from uvms_jax import urdf
+    from uvms_jax.urdf_export import export_urdf
     with tempfile.TemporaryDirectory() as d:
         path = Path(d) / "model.urdf"
-        urdf.export_urdf(model, path, hydro=False)
+        export_urdf(model, path, hydro=False)
         pm = pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
     pm.gravity.linear = np.array([0.0, 0.0, float(model.gravity)]) if gravity else np.zeros(3)   # NED: g along +z
     return pm
