@@ -164,14 +164,6 @@ def test_bench_writes_contract_json(capsys, tmp_path):
     assert row["what"] == "plant" and row["batch"] == 2 and row["steps_per_s"] > 0 and row["compile_s"] > 0
 
 
-def test_cli_integrator_defaults_match_the_library():
-    # the CLI keeps copies so that it need not import JAX before configuring host devices
-    from sweeps import cli
-    from uvms_jax import integrators
-    assert cli.METHODS == integrators.METHODS
-    assert (cli.DEFAULT_METHOD, cli.DEFAULT_SUBSTEPS) == (integrators.DEFAULT_METHOD, integrators.DEFAULT_SUBSTEPS)
-
-
 @pytest.mark.parametrize("body, needle", [
     ('<joint name="j1" type="prismatic"><parent link="base"/><child link="l1"/><axis xyz="0 0 1"/>'
      '<limit effort="1" velocity="1" lower="0" upper="1"/></joint>', "prismatic"),

@@ -4,11 +4,9 @@ from __future__ import annotations
 
 import argparse
 
-from uvms_jax.types import CURRENT_MODELS  # noqa: F401  (the one list; re-exported)
-
-METHODS = ("rk4", "rk2", "euler")          # the integrators (= uvms_jax.integrators; no jax import here)
-DEFAULT_METHOD = "rk2"                      # Heun's method
-DEFAULT_SUBSTEPS = 1
+# the one list of each (re-exported for the commands' flags): integrators, current models
+from uvms_jax.integrators import DEFAULT_METHOD, DEFAULT_SUBSTEPS, METHODS  # noqa: F401
+from uvms_jax.types import CURRENT_MODELS  # noqa: F401
 
 
 def common(p: argparse.ArgumentParser, model=True):

@@ -44,19 +44,6 @@ def stat_columns(controller: str, actuators=()) -> list:
     return cols
 
 
-def shard_leading(tree, mesh):
-    """Place every leaf with its FIRST axis split over the mesh's 'batch' axis."""
-    import jax
-    from jax.sharding import NamedSharding, PartitionSpec as P
-
-    from .devices import place
-
-    def put(x):
-        ok = np.ndim(x) and x.shape[0] % mesh.size == 0
-        return place(x, NamedSharding(mesh, P("batch") if ok else P()))
-    return jax.tree_util.tree_map(put, tree)
-
-
 def gains_chunk(vehicle, rows: np.ndarray, columns):
     """`vehicle` gains with a leading batch axis len(rows), the columns written in order."""
     import jax.numpy as jnp
@@ -164,7 +151,7 @@ def evaluate(mission, gain_table, columns, seeds: int, chunk: int, spec=None, se
     cache) before the first chunk: `on_compile(None)` is called before, `on_compile(seconds)`
     after, so progress can tell compiling from running."""
     import time
-    from .devices import batch_mesh, fetch, replicate
+    from .devices import batch_mesh, fetch, replicate, shard_leading
     table = np.asarray(gain_table, np.float64)
     N = table.shape[0]
     mesh = batch_mesh(chunk)

@@ -33,6 +33,18 @@ def batch_mesh(batch: int):
     return Mesh(np.array(devs[:k]), ("batch",))
 
 
+def shard_leading(tree, mesh):
+    """Place every leaf with its FIRST axis split over the mesh's 'batch' axis."""
+    import jax
+    import numpy as np
+    from jax.sharding import NamedSharding, PartitionSpec as P
+
+    def put(x):
+        ok = np.ndim(x) and x.shape[0] % mesh.size == 0
+        return place(x, NamedSharding(mesh, P("batch") if ok else P()))
+    return jax.tree_util.tree_map(put, tree)
+
+
 def shard_trailing(tree, mesh):
     """Place every leaf with its LAST axis split over the mesh (leading-component layout)."""
     import jax

@@ -63,7 +63,7 @@ def chunks(study, missions, values, spec, chunk, done, dtype):
     samples not yet among the `done` rows, every controller in turn on the same draws."""
     import jax
     import jax.numpy as jnp
-    from .batch import shard_leading
+    from .devices import shard_leading
     from .devices import batch_mesh, fetch, replicate
     from .mission import switch_gains
     samples = study.samples

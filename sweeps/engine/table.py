@@ -106,7 +106,7 @@ class Job:
     def arguments(self):
         """The program's arguments, lanes sharded over the devices."""
         from uvms_jax import ik
-        from .batch import shard_leading
+        from .devices import shard_leading
         from .devices import batch_mesh, replicate
         gains, scn = self._lane_data()
         mesh = batch_mesh(scn.tip_task.shape[0])
