@@ -39,7 +39,7 @@ def main():
     import uvms_jax as U
     from sweeps.engine.batch import draws
     from sweeps.engine.mission import build
-    from sweeps.commands.tune import disturbance_spec
+    from sweeps.config.uncertainty import disturbance_spec
     from tuning import gradient
     from tuning.objective import Objective, Tuning, margins_of, problem_from_mission
     from tuning.params import GainOption, GainSpace
@@ -47,7 +47,7 @@ def main():
     dtype = jnp.float64 if a.x64 else jnp.float32
     m = build(U.load_preset(), "S2", "proposed", None, a.duration, dtype)
     space = GainSpace.make(m.gains.vehicle, default=GainOption(tie=a.tie))
-    tun = Tuning(space, (problem_from_mission(m, draws(m, a.seeds, 0, disturbance_spec(None))),), Objective(), True)
+    tun = Tuning(space, (problem_from_mission(m, draws(m, a.seeds, 0, disturbance_spec(None, "tune_cost"))),), Objective(), True)
     th = jnp.asarray(space.theta0, dtype)
     args = (tun.data(), jnp.asarray(tun.objective.weights, dtype), jnp.ones(1, dtype),
             margins_of(space, th, m.nominal.M_hat, 1e8))
