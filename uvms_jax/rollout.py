@@ -11,7 +11,8 @@ One control period at t_k = k dt (the state x_k is the one at t_k):
     x_k+1   = integrators.step(model, x_k, τ_k, dt, t ↦ current(t), t=t_k)   (the current at
               every integrator stage's own time; its Gauss–Markov part held over dt)
     acc     = metrics_update(acc, e(x_k, ref_k), τ_k[:6])            (J_8 uses the APPLIED τ_v)
-    h       = health.update(h, τ_cmd, e(x_k, ref_k), in the tail?)   (saturation time, tail errors)
+    h       = health.update(h, τ_cmd, e(x_k, ref_k), in the tail?)   (saturation time, tail errors;
+              exact path only: with smooth=True h stays zero)
 
 e is the vehicle pose error (kind "vehicle") or [tip position error; vehicle attitude
 error] (kind "tip", tip from `kinematics.end_effector_pose`); a stacked scenario of kind
@@ -289,7 +290,8 @@ def _scan_body(lp: _Loop, tail0: int):
         e = _error(model, scn, x, ref, tip_ref)
         acc = metrics_update(c.acc, e, None, tau[:6], dt, smooth=lp.smooth, delta=lp.delta,
                              width_max=lp.width_max)
-        h = health.update(c.health, model, tau_cmd, e, k >= tail0)
+        # health is an exact-form report: the smooth (gradient) path leaves it at zero
+        h = c.health if lp.smooth else health.update(c.health, model, tau_cmd, e, k >= tail0)
         tau_bad = ~_tree_finite(tau_cmd, nb)
         bad = tau_bad | ~_state_ok(x_new, lp.bound, nb) | ~_tree_finite((ctrl, plan), nb)
         div = c.diverged | bad
