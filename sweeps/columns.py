@@ -34,6 +34,7 @@ UNITS = {
     "cob_shift_x": "m", "cob_shift_y": "m", "cob_shift_z": "m", "payload": "kg",
     "mass_scale": "1 (factor)", "added_mass_scale": "1 (factor)", "damping_scale": "1 (factor)",
 }
+STATS = ("_mean", "_std", "_worst", "_q05", "_q50", "_q95")   # suffixes of a statistic
 SAT_UNIT = "1 (fraction of the mission's control periods at the limit)"
 
 
@@ -48,13 +49,11 @@ def unit(column: str) -> str:
         return "not stated by the paper"
     if column.startswith("paper_"):                 # table1.csv: the paper's values of the same index
         return unit(column[len("paper_"):])
-    for suffix, extra in (("_mean", ""), ("_std", ""), ("_worst", ""), ("_q05", ""), ("_q50", ""), ("_q95", "")):
+    if column.startswith("sat_"):                   # sat_<actuator>, sat_<actuator>_mean
+        return SAT_UNIT
+    for suffix in STATS:                            # J3_mean, loss_worst, ...: the quantity's unit
         if column.endswith(suffix) and column[: -len(suffix)] in UNITS:
             return UNITS[column[: -len(suffix)]]
-        if column.endswith(suffix) and column.startswith("sat_"):
-            return SAT_UNIT
-    if column.startswith("sat_"):
-        return SAT_UNIT
     return UNITS.get(column, "")
 
 

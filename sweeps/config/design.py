@@ -219,7 +219,8 @@ def parse_text(text: str, where: str = "design") -> Design:
     for k in sw:
         if k not in SWEEP_KEYS:
             raise UsageError(f"{where}: [sweep] unknown key {k!r} (expected {', '.join(SWEEP_KEYS)})")
-    from ..engine.mission import CONTROLLERS, SCENARIOS
+    from uvms_jax.controllers import NAMES as CONTROLLERS          # the one registries
+    from uvms_jax.scenarios import REGISTRY as SCENARIOS
     scenario = sw.get("scenario", "S2")
     if scenario not in SCENARIOS:
         raise UsageError(f"{where}: [sweep] unknown scenario {scenario!r} (choose from {', '.join(SCENARIOS)})")
