@@ -1,6 +1,6 @@
 """Gradient tuning (tuning/ and `uvms tune`): the gain parameterisation, gradients of the
-tuning loss against finite differences (float64, 300-step horizon, with and without
-jax.checkpoint, and forward mode), the optimiser loop (descent, resume after an
+tuning loss against finite differences (float64, 300-step horizon, reverse mode with
+jax.checkpoint and forward mode), the optimiser loop (descent, resume after an
 interruption, NaN guard), and the CLI (outputs readable by other commands, bad input).
 
 The reverse-mode programs compile slowly on CPU for the 6-link arm (~90 s), so the
@@ -130,10 +130,12 @@ def fd_grad(small):
     return _fd(f, th0)
 
 
-@pytest.mark.parametrize("mode, checkpoint", [("reverse", 1), ("reverse", 0), ("reverse", 3), ("forward", 0)])
+@pytest.mark.parametrize("mode, checkpoint", [("reverse", 1), ("forward", 0)])
 def test_gradient_matches_finite_differences(small, fd_grad, mode, checkpoint):
-    """Reverse mode with checkpoint levels 1 (each period), 0 (none) and 3 (nested, 7·7·7
-    periods: the padding path), and forward mode. Every one of the 29 gain parameters
+    """Reverse mode at the default checkpoint level (1: each period) and forward mode. The
+    other levels (0: none; 2-4 nested, with padding) give the same values and gradients as
+    level 0 in tests/test_checkpoint.py, which tests `checkpointed_scan` on its own: compiling
+    them here for the UVMS cost ~120 s of CI each. Every one of the 29 gain parameters
     (the penalty included), rel ≤ 1e-4 of each
     component, with a floor of 1e-6 of the gradient's largest component for the ones that
     are ~0 (where differences of a loss ~0.3 lose digits: its rounding is ~1e-13)."""
@@ -216,7 +218,7 @@ def test_non_finite_steps_are_guarded(loop):
     _, _, L, _, g, finite = step(th, state, tun.data(), bad_w, jnp.ones(1), jnp.asarray(m0))
     assert bool(finite) and float(L) == pytest.approx(tun.objective.divergence_factor * 1.0, rel=1e-3)
     new, _, L, _, _, finite = step(th, state, tun.data(), jnp.asarray(tun.objective.weights),
-                                   jnp.full(1, jnp.nan), jnp.asarray(m0))
+                                   jnp.full(1, jnp.nan, th.dtype), jnp.asarray(m0))    # not weak-typed: no recompile
     assert not bool(finite)
     np.testing.assert_array_equal(np.asarray(new), np.asarray(th))     # θ unchanged
 
@@ -277,9 +279,10 @@ def test_cli_tune_writes_readable_outputs(capsys, tmp_path):
 
 def test_cli_pareto_front(capsys, tmp_path):
     out = tmp_path / "p"
-    rc, _, err = run_cli(capsys, "tune", "--model", MODEL, "--duration", "0.1", "--seeds", "2", "--steps", "2",
-                         "--holdout", "2",
-                         "--mode", "forward", "--free", "K_s", "--tie", "identity", "--pareto", "2",
+    # the settings of test_cli_tune_writes_readable_outputs but the weights: the same compiled programs
+    rc, _, err = run_cli(capsys, "tune", "--model", MODEL, "--duration", "0.2", "--seeds", "2", "--steps", "3",
+                         "--holdout", "3",
+                         "--mode", "forward", "--free", "K_s,K_lambda", "--tie", "identity", "--pareto", "2",
                          "--weights", "J1=1,J2=1,J3=1", "--out", str(out), "--x64", "--quiet")
     assert rc == 0, err
     with open(out / "pareto.csv") as f:
@@ -289,6 +292,27 @@ def test_cli_pareto_front(capsys, tmp_path):
     for k in ("tracking", "J8", "diverged"):
         assert float(rows[0][k]) == pytest.approx(float(rows[-1][k]), rel=1e-12), k
     assert (out / "pareto.png").stat().st_size > 5000
+
+
+def test_tuning_programs_are_shared_by_structure_only():
+    """Two tuning problems share compiled programs when they differ only in numbers that are
+    arguments (seeds, model values, weights); the starting gains, the free set and the
+    controller are closed over and part of the key."""
+    from sweeps.engine.tuning_programs import structure
+    model = U.load_model_file(MODEL)
+
+    def key(seeds=2, seed=0, weights=(1.0,) * 6 + (0.0, 0.0), free=None, duration=0.2, scale=1.0, controller="proposed"):
+        m = build(model, "S2", controller, None, duration, jnp.float64)
+        if scale != 1.0:
+            vehicle = dataclasses.replace(m.gains.vehicle, K_s=m.gains.vehicle.K_s * scale)
+            m = dataclasses.replace(m, gains=dataclasses.replace(m.gains, vehicle=vehicle))
+        space = GainSpace.make(m.gains.vehicle, free=free)
+        prob = problem_from_mission(m, draws(m, seeds, seed, SPEC))
+        return structure([m], Tuning(space, (prob,), Objective(weights=weights), controller == "proposed"))
+    k0 = key()
+    assert key(seeds=3, seed=5, weights=(1.0,) * 8, duration=0.3) == k0
+    for other in (key(free=["K_s"]), key(scale=2.0), key(controller="pid")):
+        assert other != k0
 
 
 @pytest.mark.parametrize("argv, needle", [

@@ -276,7 +276,8 @@ def force_to_parent(R, p, f):
 
 def solve_spd(A, b):
     """Solve A x = b for a small symmetric positive-definite A (k, k, *b) by an unrolled
-    Cholesky factorisation (elementwise over the batch)."""
+    Cholesky factorisation (elementwise over the batch). b (k, *c) may carry more axes than
+    A's batch (*c = (r, *b)): r right-hand sides share one factorisation, e.g. b = I for A⁻¹."""
     k = A.shape[0]
     A = [parts(row) for row in parts(A)]
     b = parts(b)

@@ -121,7 +121,7 @@ def observer_matrix(K_d, K_w, M_hat):
     one = jnp.ones(jnp.broadcast_shapes(D.shape[1:], M.shape[2:]), D.dtype)
     M = M * one
     I = sp.eye_like(one[None], 6)
-    Minv = jnp.stack([sp.solve_spd(M, I[:, j]) for j in range(6)], axis=1)   # M̂⁻¹, column j = M̂⁻¹ e_j
+    Minv = sp.solve_spd(M, I)            # M̂⁻¹: one factorisation, the 6 columns e_j as a trailing axis
     DM = (D * one)[:, None] * Minv                                    # K_d K_w M̂⁻¹ (rows scaled)
     return 0.5 * (DM + sp.transpose(DM))                              # sym(·)
 

@@ -164,9 +164,10 @@ def _setup(args, cfg, say):
 
 def _run(args, cfg, store) -> int:
     import jax.numpy as jnp
-    from tuning import baselines, gradient
+    from tuning import baselines
     from tuning.objective import margins_of
     from ..config.gains import write_gains_file
+    from ..engine import tuning_programs as programs
     from ..output import model_info, plant_info, run_info
     say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
     t_all = time.perf_counter()
@@ -180,8 +181,8 @@ def _run(args, cfg, store) -> int:
     resolved.update(model=base.name, x64=bool(args.x64), parameters=space.labels())
     store.resolved = resolved
     w = jnp.asarray(cfg["weights"], dtype)
-    _, aux0 = gradient.make_loss(tuning)(jnp.asarray(theta0, dtype), data, w, jnp.ones(len(tuning.problems), dtype),
-                                         jnp.asarray(m0, dtype))
+    _, aux0 = programs.loss(missions, tuning)(jnp.asarray(theta0, dtype), data, w,
+                                              jnp.ones(len(tuning.problems), dtype), jnp.asarray(m0, dtype))
     J0 = np.asarray(aux0["J_mean"], np.float64)
     l_ref = J0 @ np.asarray(cfg["weights"])
     if np.any(np.asarray(aux0["diverged"]) >= cfg["seeds"]) or not np.all(np.isfinite(l_ref)) or np.any(l_ref <= 0):
@@ -192,7 +193,8 @@ def _run(args, cfg, store) -> int:
         from .tune_report import pareto
         return pareto(cfg, tuning, opt, data, missions, holdout, l_ref, J0, m0, out, args, say, dtype, resolved)
     manifest = {**model_info(args, base), **plant_info(missions[0]), **run_info(args), "complete": False}
-    history, stopped, loop_s = _loop(store, cfg, tuning, opt, data, theta0, l_ref, m0, dtype, say, manifest)
+    history, stopped, loop_s = _loop(store, cfg, missions, tuning, opt, data, theta0, l_ref, m0, dtype, say,
+                                     manifest)
     per_eval = baselines.rollouts_per_eval(tuning)
     state_path = out / "checkpoint.npz"
     best_theta = _best_from(state_path) if state_path.exists() else theta0     # best loss seen, not the last
@@ -205,7 +207,8 @@ def _run(args, cfg, store) -> int:
                           steps=len(history), stopped=stopped)
     if cfg["baselines"]:
         from .tune_report import run_baselines
-        report["baselines"] = run_baselines(cfg, tuning, data, w, l_ref, m0, history, per_eval, out, say, dtype)
+        report["baselines"] = run_baselines(cfg, missions, tuning, data, w, l_ref, m0, history, per_eval, out, say,
+                                            dtype)
         write_json(out / "report.json", report)
     store.write_manifest({**manifest, "complete": True})
     say(f"wrote {out}/gains.toml, history.csv, report.json, report.md, loss.png"
@@ -213,11 +216,12 @@ def _run(args, cfg, store) -> int:
     return 0
 
 
-def _loop(store, cfg, tuning, opt, data, theta0, l_ref, m0, dtype, say, manifest):
+def _loop(store, cfg, missions, tuning, opt, data, theta0, l_ref, m0, dtype, say, manifest):
     """The gradient loop with history.csv appended per step through the store, resumed from
     checkpoint.npz; returns (history rows, {"reason", "message"}, loop seconds)."""
     from tuning import baselines, gradient
     from ..columns import TUNE_UNITS, write_units
+    from ..engine import tuning_programs as programs
     state_path = store.path / "checkpoint.npz"
     resume = _resume(store, state_path)
     store.write_manifest(manifest)
@@ -230,7 +234,7 @@ def _loop(store, cfg, tuning, opt, data, theta0, l_ref, m0, dtype, say, manifest
     write_units(store.path, {"history.csv": header}, TUNE_UNITS)
     history = _read_history(store.path / "history.csv")
     per_eval = baselines.rollouts_per_eval(tuning)
-    step_fn = gradient.make_step(tuning, opt, cfg["mode"], cfg["checkpoint"])
+    step_fn = programs.step(missions, tuning, opt, programs.opt_settings(cfg), cfg["mode"], cfg["checkpoint"])
     reason, t_loop = None, time.perf_counter()
     for rec in gradient.run(tuning, opt, step_fn, theta0, data, cfg["weights"], l_ref, m0, steps=cfg["steps"],
                             patience=cfg["patience"], time_limit=cfg["time_limit"], state_path=state_path,

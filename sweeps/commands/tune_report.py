@@ -25,12 +25,11 @@ def _gains_dict(g) -> dict:
 def holdout_eval(missions, holdout, gain_sets):
     """{scenario: (J (B, H, 8), diverged (B, H))} of a list of vehicle gain sets on the
     held-out seeds, exact metrics, one program per scenario."""
-    import jax
-    from tuning.evaluate import evaluate, stack_gains
+    from tuning.evaluate import stack_gains
+    from ..engine import tuning_programs
     out = {}
     for m, prob in zip(missions, holdout):
-        fn = jax.jit(lambda v, d, prob=prob: evaluate(prob, v, d))
-        J, div = fn(stack_gains(gain_sets), prob.data)
+        J, div = tuning_programs.holdout(m, prob)(stack_gains(gain_sets), prob.data)
         out[m.name] = (np.asarray(J, np.float64), np.asarray(div, bool))
     return out
 
@@ -102,7 +101,7 @@ def final_report(cfg, tuning, missions, holdout, initial, tuned, objective, out,
     return rep
 
 
-def run_baselines(cfg, tuning, data, w, l_ref, m0, history, per_eval, out, say, dtype):
+def run_baselines(cfg, missions, tuning, data, w, l_ref, m0, history, per_eval, out, say, dtype):
     """Random search and CMA-ES on the same loss with budget_factor x the gradient's
     rollouts; baselines.csv (method, generation, rollouts, best_loss, time_s), baselines.png
     and a summary: each method's final best loss, and the rollouts the gradient run needed
@@ -110,9 +109,10 @@ def run_baselines(cfg, tuning, data, w, l_ref, m0, history, per_eval, out, say, 
     import csv
     import jax.numpy as jnp
     from tuning import baselines
+    from ..engine import tuning_programs
     grad_rollouts = len(history) * per_eval
     budget = int(cfg["budget_factor"] * grad_rollouts)
-    batch_loss = baselines.make_batch_loss(tuning)
+    batch_loss = tuning_programs.batch_loss(missions, tuning)
     lr, m0j = jnp.asarray(l_ref, dtype), jnp.asarray(m0, dtype)
     grad_best = np.minimum.accumulate([h["loss"] for h in history])
     grad_x = [(h["step"] + 1) * per_eval for h in history]
@@ -153,6 +153,7 @@ def pareto(cfg, tuning, opt, data, missions, holdout, l_ref, J0, m0, out, args, 
     import jax.numpy as jnp
     from tuning import gradient
     from ..config.gains import paper_gains
+    from ..engine import tuning_programs
     from ..output import plant_info, write_manifest
     K = cfg["pareto"]
     w_track = np.asarray(cfg["weights"], np.float64).copy()
@@ -162,7 +163,8 @@ def pareto(cfg, tuning, opt, data, missions, holdout, l_ref, J0, m0, out, args, 
     if T0 <= 0 or E0 <= 0:
         from ..errors import UsageError
         raise UsageError("--pareto needs a positive tracking loss and J8 at the starting gains")
-    step_fn = gradient.make_step(tuning, opt, cfg["mode"], cfg["checkpoint"])
+    step_fn = tuning_programs.step(missions, tuning, opt, tuning_programs.opt_settings(cfg), cfg["mode"],
+                                   cfg["checkpoint"])
     theta = tuning.space.theta0
     points = []
     t0 = time.perf_counter()

@@ -1,0 +1,85 @@
+"""The compiled programs of `uvms tune`, built once per tuning structure in the process.
+
+    step_fn = step(missions, tuning, opt, opt_settings(cfg), mode, checkpoint)   # gradient.make_step
+    loss_fn = loss(missions, tuning)                                        # gradient.make_loss
+    batch   = batch_loss(missions, tuning)                                  # baselines.make_batch_loss
+    fn      = holdout(mission, problem)                                     # jit(evaluate(problem, ·))
+
+A program closes over the Python structure of the tuning problem (the controllers and
+planners, the gain space with its starting values, the objective's settings, the optimiser's
+settings); every number of the model, the scenario, the seeds and the sensors is an argument,
+and jit retraces by itself when their shapes or static fields change. So two runs in one
+process that differ only in those numbers (a notebook tuning twice, the Pareto points, the
+tests) share one compiled program, as `sweeps/engine/mission.py` does for missions. The key
+names the controllers by their `Mission.controller_name` (controllers and planners hold no
+numbers: `mission.runner` relies on the same). `clear()` forgets them (benchmarks that
+count compilation)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from .mission import sensor_structure
+
+_PROGRAMS: dict = {}
+
+
+def structure(missions, tuning) -> tuple:
+    """What of (missions, Tuning) a compiled tuning program closes over, as a hashable key."""
+    import jax
+    space = tuning.space
+    leaves, tree = jax.tree_util.tree_flatten(space.initial)
+    initial = tuple((np.asarray(x).dtype.str, np.shape(x), np.asarray(x).tobytes()) for x in leaves)
+    plants = tuple((m.controller_name, m.planner is not None, sensor_structure(m.sensors, m.scenario.dt))
+                   for m in missions)
+    settings = dataclasses.replace(tuning.objective, weights=(1.0,) * 8)    # the weights are an argument
+    return plants, tree, initial, repr(space.groups), space.names, settings, tuning.certified
+
+
+def _get(key, build):
+    if key not in _PROGRAMS:
+        _PROGRAMS[key] = build()
+    return _PROGRAMS[key]
+
+
+def opt_settings(cfg) -> tuple:
+    """The arguments of `gradient.optimizer` in a tune run's settings (part of its step's key)."""
+    return tuple(cfg[k] for k in ("lr", "steps", "optimizer", "schedule", "clip"))
+
+
+def step(missions, tuning, opt, settings: tuple, mode: str, checkpoint: int):
+    """`gradient.make_step(tuning, opt, mode, checkpoint)`; `settings` the arguments `opt`
+    was made from (`opt_settings`), part of the key."""
+    from tuning import gradient
+    key = ("step", structure(missions, tuning), tuple(settings), mode, int(checkpoint))
+    return _get(key, lambda: gradient.make_step(tuning, opt, mode, checkpoint))
+
+
+def loss(missions, tuning):
+    """`gradient.make_loss(tuning)`: the smooth loss alone."""
+    from tuning import gradient
+    return _get(("loss", structure(missions, tuning)), lambda: gradient.make_loss(tuning))
+
+
+def batch_loss(missions, tuning):
+    """`baselines.make_batch_loss(tuning)`: the loss of a population (vmap over θ)."""
+    from tuning import baselines
+    return _get(("batch_loss", structure(missions, tuning)), lambda: baselines.make_batch_loss(tuning))
+
+
+def holdout(mission, prob):
+    """jit((gain sets, data) -> (J, diverged)) of `tuning.evaluate.evaluate` for one problem."""
+    import jax
+    from tuning.evaluate import evaluate
+    key = ("holdout", mission.controller_name, mission.planner is not None,
+           sensor_structure(mission.sensors, mission.scenario.dt))
+    return _get(key, lambda: jax.jit(lambda v, d: evaluate(prob, v, d)))
+
+
+def clear():
+    """Forget every program (and JAX's in-memory caches): the next run compiles again."""
+    import jax
+    _PROGRAMS.clear()
+    jax.clear_caches()
