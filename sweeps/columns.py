@@ -64,7 +64,7 @@ def units_of(columns) -> dict:
 # uvms sweep's results.csv: a row aggregates the seeds of a gain set
 SWEEP_UNITS = {"diverged": "count of seeds", "settled": "count of seeds"}
 # uvms tune's history.csv: its loss is normalised (each J by its value at the starting gains)
-TUNE_UNITS = {"step": "index", "loss": "1 (tracking + penalty)",
+TUNE_UNITS = {"step": "index", "start": "index (0: the starting gains)", "loss": "1 (tracking + penalty)",
               "tracking": "1 (Σ_i w_i J_i / J_i at the starting gains, smooth J, mean over seeds)",
               "penalty": "1 (stability hinge)", "diverged": "count of tuning seeds", "grad_norm": "1 (log-gain space)",
               "skipped": "true/false", "time_s": "s", "rollouts": "count"}

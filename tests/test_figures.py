@@ -336,6 +336,19 @@ def test_baselines_ticks_markers_legend(tmp_path, saved):
     assert _visible_points(fig.axes[0]) == 3
 
 
+def test_baselines_against_rollouts_and_wall_time(tmp_path, saved):
+    """Curves with times (time_s from each method's start, compilation included): a second
+    panel against wall time with the same points."""
+    curves = {"gradient": ([8, 16, 24], [3.0, 2.0, 1.5], [70.0, 75.0, 80.0]),
+              "cmaes": ([128, 256], [3.2, 2.2], [12.0, 14.0])}
+    plots.baselines_figure(tmp_path, curves)
+    fig = saved["baselines.png"]
+    check_all(fig)
+    assert len(fig.axes) == 2 and "wall time" in fig.axes[1].get_xlabel()
+    assert _visible_points(fig.axes[0]) == _visible_points(fig.axes[1]) == 2          # a curve per method
+    assert list(fig.axes[1].get_lines()[0].get_xdata()) == [70.0, 75.0, 80.0]
+
+
 def test_pareto_ticks_units_legend(tmp_path, saved):
     """J8 of a 50 s mission (~2e5 N s): six-digit tick labels, which crowded the old axis."""
     J8 = np.linspace(236000.0, 201000.0, 4)

@@ -417,11 +417,15 @@ def test_moving_with_the_current_feels_no_drag(model):
     assert np.max(np.abs(h_still - h_rest)) > 1e3 * REL_IDENTITY * np.max(np.abs(h_rest))
 
 
-def test_forward_dynamics_derivatives_match_the_aba(model):
+@pytest.mark.parametrize("preset", [U.DEFAULT_PRESET, "bluerov2_heavy_alpha5"])
+def test_forward_dynamics_derivatives_match_the_aba(preset):
     """The implicit-function derivatives of forward_dynamics (custom_jvp: dζ̇ = M⁻¹ (dτ −
     ∂RNEA/∂bodies · dbodies)) equal plain automatic differentiation of the ABA, in forward
-    (jvp) and reverse (vjp) mode, along random directions of the state, τ and the current."""
+    (jvp) and reverse (vjp) mode, along random directions of the state, τ and the current.
+    The rule is the same code for every model: two presets (the default's 6-link arm, the
+    BlueROV2's thrusters and 4-link arm; ~60 s of CI each, eager), not every one."""
     from uvms_jax import dynamics
+    model = U.load_preset(preset)
     rng = np.random.default_rng(11)
     s = random_states(rng, model.n_joints)
     cur = random_current(rng)

@@ -1,11 +1,14 @@
 """Gradient tuning (tuning/ and `uvms tune`): the gain parameterisation, gradients of the
-tuning loss against finite differences (float64, 300-step horizon, reverse mode with
-jax.checkpoint and forward mode), the optimiser loop (descent, resume after an
+tuning loss against finite differences (float64; reverse mode with jax.checkpoint over a
+300-step horizon, forward mode), the optimiser loop, multi-start descent (descent, resume after an
 interruption, NaN guard), and the CLI (outputs readable by other commands, bad input).
 
 The reverse-mode programs compile slowly on CPU for the 6-link arm (~90 s), so the
-gradient checks use the default preset cut to its first two links (as
-test_integrators.py does); the CLI test uses forward mode on two tied gains."""
+reverse-mode check uses the default preset cut to its first two links (as
+test_integrators.py does). The forward-mode check, the loop, multi-start and the CLI tests
+share one problem (`cli_problem`: the two-link model file, forward mode on two tied gains)
+whose compiled programs `uvms tune` reuses within the process
+(sweeps/engine/tuning_programs.py)."""
 
 import csv
 import dataclasses
@@ -130,41 +133,60 @@ def fd_grad(small):
     return _fd(f, th0)
 
 
-@pytest.mark.parametrize("mode, checkpoint", [("reverse", 1), ("forward", 0)])
-def test_gradient_matches_finite_differences(small, fd_grad, mode, checkpoint):
-    """Reverse mode at the default checkpoint level (1: each period) and forward mode. The
-    other levels (0: none; 2-4 nested, with padding) give the same values and gradients as
-    level 0 in tests/test_checkpoint.py, which tests `checkpointed_scan` on its own: compiling
-    them here for the UVMS cost ~120 s of CI each. Every one of the 29 gain parameters
-    (the penalty included), rel ≤ 1e-4 of each
-    component, with a floor of 1e-6 of the gradient's largest component for the ones that
-    are ~0 (where differences of a loss ~0.3 lose digits: its rounding is ~1e-13)."""
+def test_reverse_gradient_matches_finite_differences(small, fd_grad):
+    """Reverse mode at the default checkpoint level (1: each period), every one of the 29
+    gain parameters (the penalty included): rel ≤ 1e-4 of each component, with a floor of
+    1e-6 of the gradient's largest component for the ones that are ~0 (where differences of
+    a loss ~0.3 lose digits: its rounding is ~1e-13). The other levels (0: none; 2-4 nested,
+    with padding) give the same values and gradients as level 0 in tests/test_checkpoint.py,
+    which tests `checkpointed_scan` on its own (compiling them here for the UVMS cost ~120 s
+    of CI each); forward mode: test_forward_gradient_matches_finite_differences."""
     tun, th0, args = small
-    (L, aux), g = jax.jit(gradient.value_and_grad(tun, mode, checkpoint))(th0, *args)
+    (L, aux), g = jax.jit(gradient.value_and_grad(tun, "reverse", 1))(th0, *args)
     g = np.asarray(g)
     scale = np.max(np.abs(fd_grad))
     err = np.abs(g - fd_grad) / np.maximum(np.abs(fd_grad), 1e-6 * scale)
-    print(f"{mode} checkpoint={checkpoint}: worst relative error {err.max():.2e} over {g.size} parameters")
+    print(f"reverse: worst relative error {err.max():.2e} over {g.size} parameters")
     assert np.isfinite(float(L)) and err.max() <= 1e-4, (err, tun.space.labels())
 
 
 # --- the loop ---------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
-def loop():
-    """0.5 s of S2 on the two-link model, 2 seeds, block ties (11 parameters)."""
-    m = build(two_link_model(), "S2", "proposed", None, 0.5, jnp.float64)
-    space = GainSpace.make(m.gains.vehicle, default=GainOption(tie="block"))
+def cli_problem():
+    """The tuning problem of the CLI tests below (two-link model file, 0.2 s of S2, K_s and
+    K_lambda tied, forward mode, 3 steps), built as `uvms tune` builds it, so that its
+    programs (sweeps/engine/tuning_programs.py) are the ones the CLI runs reuse."""
+    from sweeps.engine import tuning_programs
+    m = build(U.load_model_file(MODEL), "S2", "proposed", None, 0.2, jnp.float64)
+    space = GainSpace.make(m.gains.vehicle, {}, ["K_s", "K_lambda"], GainOption(tie="identity"))
     tun = Tuning(space, (problem_from_mission(m, draws(m, 2, 0, SPEC)),), Objective(), True)
+    settings = (0.1, 3, "adam", "cosine", 1.0)
+    opt = gradient.optimizer(*settings)
     m0 = np.asarray(margins_of(space, jnp.asarray(space.theta0), m.nominal.M_hat, 1e8))
-    opt = gradient.optimizer(0.1, 6)
-    return tun, opt, gradient.make_step(tun, opt, "forward"), m0
+    step = tuning_programs.step([m], tun, opt, settings, "forward", 1)
+    multi = tuning_programs.multistep([m], tun, opt, settings, "forward", 1)
+    loss = tuning_programs.loss([m], tun)
+    return tun, opt, step, multi, m0, loss
 
 
-def test_time_limit_counts_the_steps_after_the_first_and_says_so(loop):
+def test_forward_gradient_matches_finite_differences(cli_problem):
+    """Forward mode (one jvp per parameter) on the CLI tests' problem, both parameters,
+    against fourth-order differences of its loss (the program `uvms tune` compiles for its
+    starting loss), rel ≤ 1e-6."""
+    tun, opt, step, multi, m0, loss = cli_problem
+    th0 = jnp.asarray(tun.space.theta0)
+    args = (tun.data(), jnp.asarray(tun.objective.weights), jnp.ones(1), jnp.asarray(m0))
+    (L, aux), g = jax.jit(gradient.value_and_grad(tun, "forward", 1))(th0, *args)
+    fd = _fd(lambda th: loss(th, *args)[0], th0)
+    np.testing.assert_allclose(np.asarray(g), fd, rtol=1e-6)
+    assert np.isfinite(float(L)) and np.all(np.abs(fd) > 0)
+
+
+def test_time_limit_counts_the_steps_after_the_first_and_says_so(cli_problem):
     """The first step compiles and is not counted: a zero limit still runs it and stops after
     it, on the time limit."""
-    tun, opt, step, m0 = loop
+    tun, opt, step, _, m0, _ = cli_problem
     recs = list(gradient.run(tun, opt, step, tun.space.theta0, tun.data(), tun.objective.weights, np.ones(1), m0,
                              steps=6, patience=100, time_limit=0.0, dtype=jnp.float64))
     assert [r["stop"] for r in recs] == ["time_limit"]
@@ -186,8 +208,8 @@ def test_gains_files_carry_the_precision_of_the_gains(tmp_path):
     assert float(np.asarray(read_gains_file(tmp_path / "h.toml", 2)["pid"].K1)[0]) == 0.1 + 0.2
 
 
-def test_loop_descends_and_resumes_exactly(loop, tmp_path):
-    tun, opt, step, m0 = loop
+def test_loop_descends_and_resumes_exactly(cli_problem, tmp_path):
+    tun, opt, step, _, m0, _ = cli_problem
     kw = dict(steps=6, patience=100, dtype=jnp.float64)
     w, lref = tun.objective.weights, np.ones(1)
     full = list(gradient.run(tun, opt, step, tun.space.theta0, tun.data(), w, lref, m0, **kw))
@@ -207,16 +229,42 @@ def test_loop_descends_and_resumes_exactly(loop, tmp_path):
         assert a["loss"] == b["loss"]
 
 
-def test_non_finite_steps_are_guarded(loop):
+def test_multistart_lanes_are_single_start_runs(cli_problem):
+    """K = 3 starts in one vmapped program: lane k follows the single-start run from Θ[k]
+    step for step (same seeds, l_ref and m0; float64, equal up to rounding: vmap may order
+    the seed reductions differently), and the record keeps each start's best."""
+    tun, opt, step, multi, m0, _ = cli_problem
+    thetas = tun.space.starts(3, sigma=0.3, seed=1)
+    np.testing.assert_array_equal(thetas[0], tun.space.theta0)
+    assert np.all(thetas[1:] != thetas[0])
+    kw = dict(steps=3, patience=100, dtype=jnp.float64)
+    args = (tun.data(), tun.objective.weights, np.ones(1), m0)
+    recs = list(gradient.run(tun, opt, multi, thetas, *args, **kw))
+    assert recs[0]["loss"].shape == (3,) and recs[0]["J"].shape == (3, 1, 8)
+    for k in range(3):
+        single = list(gradient.run(tun, opt, step, thetas[k], *args, **kw))
+        assert len(single) == len(recs) == 3
+        for a, b in zip(single, recs):
+            np.testing.assert_allclose(b["theta"][k], a["theta"], rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(b["J"][k], a["J"], rtol=1e-10)
+            assert b["loss"][k] == pytest.approx(a["loss"], rel=1e-10)
+            assert b["best_loss"][k] == pytest.approx(a["best_loss"], rel=1e-10)
+            np.testing.assert_allclose(b["best_theta"][k], a["best_theta"], rtol=1e-12, atol=1e-12)
+    assert len({float(b) for b in recs[-1]["best_loss"]}) == 3          # the starts went their own ways
+
+
+def test_non_finite_steps_are_guarded(cli_problem):
     """A NaN J (here: a NaN weight) costs the divergence loss, finite; a NaN that reaches
     the loss anyway (here: a NaN reference loss L_ref, which scales the divergence loss and
     the penalty) skips the update."""
-    tun, opt, step, m0 = loop
+    tun, opt, step, _, m0, _ = cli_problem
     th = jnp.asarray(tun.space.theta0)
     state = opt.init(th)
     bad_w = jnp.asarray(tun.objective.weights).at[0].set(jnp.nan)
-    _, _, L, _, g, finite = step(th, state, tun.data(), bad_w, jnp.ones(1), jnp.asarray(m0))
-    assert bool(finite) and float(L) == pytest.approx(tun.objective.divergence_factor * 1.0, rel=1e-3)
+    _, _, L, aux, g, finite = step(th, state, tun.data(), bad_w, jnp.ones(1), jnp.asarray(m0))
+    # every seed costs D·L_ref (L_ref = 1); the stability penalty (β = 0 here: m_3 = 0) adds to it
+    want = tun.objective.divergence_factor * 1.0 + float(aux["penalty"])
+    assert bool(finite) and float(L) == pytest.approx(want, rel=1e-3)
     new, _, L, _, _, finite = step(th, state, tun.data(), jnp.asarray(tun.objective.weights),
                                    jnp.full(1, jnp.nan, th.dtype), jnp.asarray(m0))    # not weak-typed: no recompile
     assert not bool(finite)
@@ -271,10 +319,45 @@ def test_cli_tune_writes_readable_outputs(capsys, tmp_path):
     # the gradient run's best is the lowest loss of its history
     assert rep["baselines"]["gradient"]["final_best_loss"] == pytest.approx(min(float(r["loss"]) for r in rows))
     assert rep["baselines"]["random"]["rollouts"] <= 12 and (out / "baselines.png").exists()
+    # the clock: from each method's start, compilation included; held-out losses of every method's best
+    grad_rows = [r for r in base if r["method"] == "gradient"]
+    np.testing.assert_allclose([float(r["time_s"]) for r in grad_rows], np.cumsum([float(r["time_s"]) for r in rows]),
+                               rtol=1e-6)
+    assert rep["baselines"]["gradient"]["holdout_loss"] == pytest.approx(s2["tuned"]["loss"], rel=1e-12)
+    for method in ("random", "cmaes"):
+        b = rep["baselines"][method]
+        assert b["wall_s"] >= float([r for r in base if r["method"] == method][-1]["time_s"]) > 0
+        assert math.isfinite(b["holdout_loss"]) and b["holdout_diverged"] >= 0
     # another command reads the tuned gains
     rc, _, err = run_cli(capsys, "simulate", "--model", MODEL, "--gains", str(out / "gains.toml"), "--duration", "0.05",
                          "--out", str(tmp_path / "sim"), "--quiet")
     assert rc == 0, err
+
+
+def test_cli_multistart(capsys, tmp_path):
+    """--starts 3: starts.csv has every start's row per step, history.csv the lowest of them,
+    gains.toml the best start's best gains, and the rollouts count every start."""
+    out = tmp_path / "m"
+    rc, so, err = run_cli(capsys, "tune", "--model", MODEL, "--duration", "0.2", "--seeds", "2", "--steps", "3",
+                          "--holdout", "3", "--mode", "forward", "--free", "K_s,K_lambda", "--tie", "identity",
+                          "--starts", "3", "--start-spread", "0.3", "--out", str(out), "--x64")
+    assert rc == 0, err
+    assert "(best of 3 starts)" in so
+    with open(out / "starts.csv") as f:
+        starts = list(csv.DictReader(f))
+    with open(out / "history.csv") as f:
+        hist = list(csv.DictReader(f))
+    assert [(int(r["step"]), int(r["start"])) for r in starts] == [(k, j) for k in range(3) for j in range(3)]
+    for k, h in enumerate(hist):
+        losses = [float(r["loss"]) for r in starts if int(r["step"]) == k]
+        assert float(h["loss"]) == min(losses) and int(h["rollouts"]) == (k + 1) * 2 * 3
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["rollouts"] == 3 * 2 * 3
+    best = min(starts, key=lambda r: float(r["loss"]))
+    g = read_gains_file(out / "gains.toml", 2)["proposed"]
+    assert float(np.asarray(g.K_s)[0]) == pytest.approx(float(best["K_s"]), rel=1e-12)
+    units = json.loads((out / "units.json").read_text())
+    assert units["starts.csv"]["start"].startswith("index")
 
 
 def test_cli_pareto_front(capsys, tmp_path):
@@ -327,6 +410,8 @@ def test_tuning_programs_are_shared_by_structure_only():
     (["--seeds", "0"], "--seeds must be a positive integer"),
     (["--population", "2"], "--population must be at least 4"),
     (["--checkpoint", "-1"], "--checkpoint must be an integer from 0 to 8"),
+    (["--starts", "0"], "--starts must be a positive integer"),
+    (["--start-spread", "-1"], "--start-spread must be a positive number"),
 ])
 def test_cli_bad_input_exits_2(capsys, tmp_path, argv, needle):
     rc, _, err = run_cli(capsys, "tune", "--duration", "0.05", "--out", str(tmp_path), *argv)

@@ -4,6 +4,8 @@
     step = make_step(tuning, opt, mode="reverse")       # jitted (θ, opt_state, data, w, l_ref, m0)
     for rec in run(tuning, opt, step, theta0, ...):     # one dict per step (history row)
         ...
+    multi = make_multistep(tuning, opt)                 # K starts in one vmapped program:
+    for rec in run(tuning, opt, multi, thetas0, ...):   # θ0 (K, P), per-start arrays in rec
 
 Modes. "reverse": `jax.value_and_grad` through the whole `lax.scan`, with `checkpoint`
 levels of `jax.checkpoint` (`uvms_jax.checkpoint`): 1 (the default) wraps each control
@@ -21,7 +23,8 @@ gains).
 
 NaN guards: a step whose loss or gradient is not finite leaves θ and the optimiser state
 unchanged (`optax.apply_if_finite`) and is counted in the record (`skipped`). Early
-stopping: `patience` steps without the best loss improving by more than `rel_tol`.
+stopping: `patience` steps without the loss improving on the best by more than `rel_tol`
+(the best θ is the lowest loss seen, however small the improvement).
 Checkpoint / resume: `save_state` / `load_state` write θ, the best θ, the optimiser state
 and the step count to one .npz (atomic replace); the loop resumes from them.
 """
@@ -88,8 +91,8 @@ def value_and_grad(tuning: Tuning, mode: str = "reverse", checkpoint: int = 1):
     return fwd
 
 
-def make_step(tuning: Tuning, opt: optax.GradientTransformation, mode: str = "reverse", checkpoint: int = 1):
-    """jit(θ, opt_state, data, w, l_ref, m0) -> (θ_new, opt_state_new, L, aux, |g|, finite)."""
+def _step(tuning: Tuning, opt: optax.GradientTransformation, mode: str, checkpoint: int):
+    """(θ, opt_state, data, w, l_ref, m0) -> (θ_new, opt_state_new, L, aux, |g|, finite), not jitted."""
     vg = value_and_grad(tuning, mode, checkpoint)
 
     def step(theta, opt_state, data, w, l_ref, m0):
@@ -97,7 +100,20 @@ def make_step(tuning: Tuning, opt: optax.GradientTransformation, mode: str = "re
         updates, opt_state = opt.update(g, opt_state, theta)
         finite = jnp.isfinite(L) & jnp.all(jnp.isfinite(g))
         return optax.apply_updates(theta, updates), opt_state, L, aux, jnp.linalg.norm(g), finite
-    return jax.jit(step)
+    return step
+
+
+def make_step(tuning: Tuning, opt: optax.GradientTransformation, mode: str = "reverse", checkpoint: int = 1):
+    """jit(θ, opt_state, data, w, l_ref, m0) -> (θ_new, opt_state_new, L, aux, |g|, finite)."""
+    return jax.jit(_step(tuning, opt, mode, checkpoint))
+
+
+def make_multistep(tuning: Tuning, opt: optax.GradientTransformation, mode: str = "reverse", checkpoint: int = 1):
+    """Multi-start: jit(Θ (K, P), opt states (leading K), data, w, l_ref (K, n_problems),
+    m0 (K, 4)) -> the outputs of `make_step` with a leading axis K. K starts descend in one
+    vmapped program (K × seeds lanes per rollout), each with its own optimiser state, NaN
+    guard and stability hinge; lane k is the single-start step from Θ[k]."""
+    return jax.jit(jax.vmap(_step(tuning, opt, mode, checkpoint), in_axes=(0, 0, None, None, 0, 0)))
 
 
 def make_loss(tuning: Tuning, checkpoint: int = 0):
@@ -111,7 +127,7 @@ def save_state(path, theta, best_theta, best_loss, opt_state, step, stale):
     arrays = {f"opt_{i}": np.asarray(x) for i, x in enumerate(leaves)}
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez(tmp, theta=np.asarray(theta), best_theta=np.asarray(best_theta), best_loss=float(best_loss),
+    np.savez(tmp, theta=np.asarray(theta), best_theta=np.asarray(best_theta), best_loss=np.asarray(best_loss, float),
              step=int(step), stale=int(stale), n_opt=len(leaves), **arrays)
     tmp.replace(path)
 
@@ -123,7 +139,7 @@ def load_state(path, opt_state_like):
         if int(z["n_opt"]) != len(leaves):
             raise TuningError(f"{path}: optimiser state does not match this run (delete it to start over)")
         new = [jnp.asarray(z[f"opt_{i}"], jnp.asarray(l).dtype) for i, l in enumerate(leaves)]
-        return (np.asarray(z["theta"]), np.asarray(z["best_theta"]), float(z["best_loss"]),
+        return (np.asarray(z["theta"]), np.asarray(z["best_theta"]), _value(np.asarray(z["best_loss"])),
                 jax.tree_util.tree_unflatten(treedef, new), int(z["step"]), int(z["stale"]))
 
 
@@ -135,49 +151,65 @@ def run(tuning: Tuning, opt, step_fn, theta0, data, weights, l_ref, m0, *, steps
         {"step", "loss", "tracking", "penalty", "J" (n_problems, 8), "diverged", "margins" (4,),
          "grad_norm", "skipped", "time_s", "theta" (P,), "best_loss", "best_theta", "stop"}
 
-    (loss etc. at θ_k before its update). Stops early after `patience` steps without a
-    relative improvement of `rel_tol` of the best loss, or when the steps after the first
-    have taken `time_limit` seconds (the first step of a process compiles; it is not
-    counted). "stop" is None while the run goes on, and on the last record the reason it
-    ends: "steps", "patience" or "time_limit". With `state_path` the state is saved after
-    every step, once its record has been consumed (so a record written by the caller is
-    never lost or repeated on resume: a kill between the two leaves one record more than
-    the state's step, and the caller keeps the state's count); `resume` continues from it."""
+    (loss etc. at θ_k before its update). Multi-start: with θ0 (K, P) and `step_fn` from
+    `make_multistep`, every per-start entry gains a leading axis K (loss (K,), J (K, n, 8),
+    theta and best_theta (K, P), best_loss (K,) per start); l_ref and m0 may be given once
+    for all starts. best_loss / best_theta: the lowest finite loss seen and its θ. Stops early
+    after `patience` steps in which no start's loss improved on its best by a relative
+    `rel_tol`, or when the steps after the first have taken `time_limit`
+    seconds (the first step of a process compiles; it is not counted). "stop" is None while
+    the run goes on, and on the last record the reason it ends: "steps", "patience" or
+    "time_limit". With `state_path` the state is saved after every step, once its record has
+    been consumed (so a record written by the caller is never lost or repeated on resume: a
+    kill between the two leaves one record more than the state's step, and the caller keeps
+    the state's count); `resume` continues from it."""
     dtype = dtype or jnp.zeros(()).dtype
     theta = jnp.asarray(theta0, dtype)
-    opt_state = opt.init(theta)
-    best_theta, best_loss, k0, stale = np.asarray(theta0, np.float64), math.inf, 0, 0
+    starts = theta.shape[0] if theta.ndim == 2 else None
+    opt_state = opt.init(theta) if starts is None else jax.vmap(opt.init)(theta)
+    best_theta, best_loss, k0, stale = np.asarray(theta0, np.float64), np.full(starts or (), math.inf), 0, 0
     if resume and state_path is not None and Path(state_path).exists():
         th, best_theta, best_loss, opt_state, k0, stale = load_state(state_path, opt_state)
         theta = jnp.asarray(th, dtype)
     w = jnp.asarray(weights, dtype)
-    l_ref = jnp.asarray(l_ref, dtype)
-    m0 = jnp.asarray(m0, dtype)
+    l_ref, m0 = jnp.asarray(l_ref, dtype), jnp.asarray(m0, dtype)
+    if starts is not None:
+        l_ref = jnp.broadcast_to(l_ref, (starts, l_ref.shape[-1]))
+        m0 = jnp.broadcast_to(m0, (starts, m0.shape[-1]))
     t_start = None                       # set after the first step (which compiles)
     for k in range(k0, steps):
         if stale >= patience:
             break
         t0 = time.perf_counter()
         new_theta, new_state, L, aux, gnorm, finite = step_fn(theta, opt_state, data, w, l_ref, m0)
-        L = float(L)
+        L = np.asarray(L, np.float64)
         dt = time.perf_counter() - t0
         t_start = time.perf_counter() if t_start is None else t_start
         th_np = np.asarray(theta, np.float64)
-        finite = bool(finite)
-        if finite and L < best_loss * (1 - rel_tol):
-            best_loss, best_theta, stale = L, th_np, 0
-        else:
-            stale += 1
+        finite = np.asarray(finite, bool)
+        significant = finite & (L < best_loss * (1 - rel_tol))        # what patience counts
+        better = finite & (L < best_loss)                             # the best: the lowest loss seen
+        best_loss = np.where(better, L, best_loss)
+        best_theta = np.where(better[..., None], th_np, best_theta)
+        stale = 0 if np.any(significant) else stale + 1
         over = time_limit is not None and time.perf_counter() - t_start > time_limit
         stop = "steps" if k + 1 >= steps else "patience" if stale >= patience else "time_limit" if over else None
-        rec = {"step": k, "loss": L, "tracking": float(aux["tracking"]), "penalty": float(aux["penalty"]),
+        rec = {"step": k, "loss": _value(L), "tracking": _value(aux["tracking"]), "penalty": _value(aux["penalty"]),
                "J": np.asarray(aux["J_mean"], np.float64), "diverged": np.asarray(aux["diverged"]),
-               "margins": np.asarray(aux["margins"], np.float64), "grad_norm": float(gnorm),
-               "skipped": not finite, "time_s": dt, "theta": th_np, "best_loss": best_loss,
-               "best_theta": best_theta, "stop": stop}
+               "margins": np.asarray(aux["margins"], np.float64), "grad_norm": _value(gnorm),
+               "skipped": _value(~finite), "time_s": dt, "theta": th_np,
+               "best_loss": _value(best_loss), "best_theta": best_theta, "stop": stop}
         theta, opt_state = new_theta, new_state
         yield rec
         if state_path is not None:
             save_state(state_path, theta, best_theta, best_loss, opt_state, k + 1, stale)
         if stop is not None:
             break
+
+
+def _value(x):
+    """A 0-d result as a Python scalar (float or bool), a per-start one as a NumPy array."""
+    x = np.asarray(x)
+    if x.ndim:
+        return x.astype(np.float64) if x.dtype.kind == "f" else x
+    return bool(x) if x.dtype == bool else float(x)

@@ -249,10 +249,20 @@ class GainSpace:
     def sample_box(self, rng: np.random.Generator, n: int, spread: float = 1.0) -> np.ndarray:
         """n random θ (n, P): each group's gain log-uniform within a factor exp(±spread·log 10)
         of its starting value, then clipped into its bounds (random search)."""
+        return self._thetas_at(rng.uniform(-spread, spread, (n, self.size)) * math.log(10.0))
+
+    def starts(self, k: int, sigma: float = 0.5, seed: int = 0) -> np.ndarray:
+        """k starting points θ (k, P) for multi-start descent: θ0 first, then k − 1 with each
+        group's gain log-normal around its start, g = g0·exp(σ z), z ~ N(0, 1), clipped into
+        its bounds (σ = 0.5: a factor 1.65 at one standard deviation)."""
+        z = np.random.default_rng(seed).normal(0.0, 1.0, (max(k - 1, 0), self.size))
+        return np.concatenate([self.theta0[None], self._thetas_at(sigma * z)])[:k]
+
+    def _thetas_at(self, log_factors) -> np.ndarray:
+        """θ (n, P) of the gains g0·exp(log_factors) (n, P), each lifted into its bounds."""
         g0 = np.array([g.g0 for g in self.groups])
-        logs = np.log(g0)[None] + rng.uniform(-spread, spread, (n, self.size)) * math.log(10.0)
-        out = np.empty((n, self.size))
+        gains = np.exp(np.log(g0)[None] + log_factors)
+        out = np.empty(gains.shape)
         for j, grp in enumerate(self.groups):
-            vals = np.exp(logs[:, j])
-            out[:, j] = [_inverse(_lift(grp.name, float(x), grp.lower, grp.upper), grp) for x in vals]
+            out[:, j] = [_inverse(_lift(grp.name, float(x), grp.lower, grp.upper), grp) for x in gains[:, j]]
         return out

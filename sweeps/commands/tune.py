@@ -5,7 +5,10 @@ Writes to --out (default runs/tune-S2-proposed):
     gains.toml      the tuned gains ([controller] and [joints] tables; readable by every command)
     history.csv     one row per optimiser step: loss, tracking, penalty, J1..J8 (smooth, mean over
                     the tuning seeds and scenarios), margin_1..3, r_star, grad_norm, skipped,
-                    time_s, rollouts, and the parameters
+                    time_s, rollouts, and the parameters (--starts K: of the start with the
+                    lowest loss at that step)
+    starts.csv      (--starts K > 1) one row per step and start: loss, tracking, penalty, diverged,
+                    grad_norm, skipped and the parameters
     report.json     initial vs tuned gains on HELD-OUT seeds (exact metrics): each J, loss,
                     diverged, margins m_1..m_3 and r*, wall time and rollouts spent; report.md
     loss.png, margins.png
@@ -94,6 +97,12 @@ def add_parser(sub):
                    help="stop the gradient loop once the steps after the first have taken N seconds "
                         "(the first step compiles, or loads from the cache, and is not counted; "
                         "default: no limit). report.json says why the loop stopped")
+    t.add_argument("--starts", type=int, default=None, metavar="K",
+                   help="multi-start descent: K starting points descended in parallel in one program "
+                        "(the starting gains and K-1 log-normal perturbations of them, --start-spread); "
+                        "the best loss of any start wins (default 1)")
+    t.add_argument("--start-spread", type=float, default=None, metavar="SIGMA",
+                   help="σ of the log-normal perturbations of the extra starts: g0·exp(σ z) (default 0.5)")
     t.add_argument("--holdout", type=int, default=None, help="held-out seeds of the final report (default 64)")
     t.add_argument("--baselines", default=None,
                    help="also run random,cmaes (either or both) at the same loss and budget (default: none)")
@@ -193,9 +202,10 @@ def _run(args, cfg, store) -> int:
         from .tune_report import pareto
         return pareto(cfg, tuning, opt, data, missions, holdout, l_ref, J0, m0, out, args, say, dtype, resolved)
     manifest = {**model_info(args, base), **plant_info(missions[0]), **run_info(args), "complete": False}
-    history, stopped, loop_s = _loop(store, cfg, missions, tuning, opt, data, theta0, l_ref, m0, dtype, say,
+    starts = space.starts(cfg["starts"], cfg["start_spread"], cfg["seed"]) if cfg["starts"] > 1 else theta0
+    history, stopped, loop_s = _loop(store, cfg, missions, tuning, opt, data, starts, l_ref, m0, dtype, say,
                                      manifest)
-    per_eval = baselines.rollouts_per_eval(tuning)
+    per_eval = baselines.rollouts_per_eval(tuning) * cfg["starts"]           # rollouts per step
     state_path = out / "checkpoint.npz"
     best_theta = _best_from(state_path) if state_path.exists() else theta0     # best loss seen, not the last
     tuned = space.gains(jnp.asarray(best_theta, dtype))
@@ -207,8 +217,11 @@ def _run(args, cfg, store) -> int:
                           steps=len(history), stopped=stopped)
     if cfg["baselines"]:
         from .tune_report import run_baselines
-        report["baselines"] = run_baselines(cfg, missions, tuning, data, w, l_ref, m0, history, per_eval, out, say,
-                                            dtype)
+        report["baselines"] = run_baselines(cfg, missions, tuning, holdout, data, w, l_ref, m0, history, per_eval,
+                                            out, say, dtype)
+        tuned_held = [v["tuned"] for v in report["scenarios"].values()]       # the same held-out seeds
+        report["baselines"]["gradient"].update(holdout_loss=float(sum(v["loss"] for v in tuned_held)),
+                                               holdout_diverged=int(sum(v["diverged"] for v in tuned_held)))
         write_json(out / "report.json", report)
     store.write_manifest({**manifest, "complete": True})
     say(f"wrote {out}/gains.toml, history.csv, report.json, report.md, loss.png"
@@ -217,41 +230,65 @@ def _run(args, cfg, store) -> int:
 
 
 def _loop(store, cfg, missions, tuning, opt, data, theta0, l_ref, m0, dtype, say, manifest):
-    """The gradient loop with history.csv appended per step through the store, resumed from
-    checkpoint.npz; returns (history rows, {"reason", "message"}, loop seconds)."""
+    """The gradient loop from θ0 (P,) or K starts (K, P), with history.csv (and starts.csv)
+    appended per step through the store, resumed from checkpoint.npz; returns (history rows,
+    {"reason", "message"}, loop seconds)."""
     from tuning import baselines, gradient
     from ..columns import TUNE_UNITS, write_units
     from ..engine import tuning_programs as programs
     state_path = store.path / "checkpoint.npz"
     resume = _resume(store, state_path)
     store.write_manifest(manifest)
-    space = tuning.space
+    space, K = tuning.space, cfg["starts"]
     header = (["step", "loss", "tracking", "penalty"] + J_NAMES + MARGINS
               + ["diverged", "grad_norm", "skipped", "time_s", "rollouts"] + space.labels())
-    if not resume:
-        (store.path / "history.csv").unlink(missing_ok=True)
-    store.table("history.csv", header, keep=_state_step(state_path) if resume else 0)
-    write_units(store.path, {"history.csv": header}, TUNE_UNITS)
+    tables = {"history.csv": header}
+    if K > 1:
+        tables["starts.csv"] = STARTS_HEADER + space.labels()
+    for name, cols in tables.items():
+        if not resume:
+            (store.path / name).unlink(missing_ok=True)
+        store.table(name, cols, keep=_state_step(state_path) * (1 if name == "history.csv" else K) if resume else 0)
+    write_units(store.path, tables, TUNE_UNITS)
     history = _read_history(store.path / "history.csv")
-    per_eval = baselines.rollouts_per_eval(tuning)
-    step_fn = programs.step(missions, tuning, opt, programs.opt_settings(cfg), cfg["mode"], cfg["checkpoint"])
+    per_step = baselines.rollouts_per_eval(tuning) * K
+    make = programs.step if K == 1 else programs.multistep
+    step_fn = make(missions, tuning, opt, programs.opt_settings(cfg), cfg["mode"], cfg["checkpoint"])
     reason, t_loop = None, time.perf_counter()
     for rec in gradient.run(tuning, opt, step_fn, theta0, data, cfg["weights"], l_ref, m0, steps=cfg["steps"],
                             patience=cfg["patience"], time_limit=cfg["time_limit"], state_path=state_path,
                             resume=resume, dtype=dtype):
-        row = ([rec["step"], rec["loss"], rec["tracking"], rec["penalty"]]
-               + list(rec["J"].mean(0) if len(tuning.problems) == 1 else rec["J"].sum(0)) + list(rec["margins"])
-               + [int(np.sum(rec["diverged"])), rec["grad_norm"], rec["skipped"], rec["time_s"],
-                  (rec["step"] + 1) * per_eval]
-               + _param_values(space, rec["theta"]))
+        lane = _lanes(rec, K)
+        best = lane[int(np.argmin([np.nan_to_num(r["loss"], nan=np.inf) for r in lane]))]   # lowest loss now
+        J = best["J"].mean(0) if len(tuning.problems) == 1 else best["J"].sum(0)
+        row = ([rec["step"], best["loss"], best["tracking"], best["penalty"]] + list(J) + list(best["margins"])
+               + [int(np.sum(best["diverged"])), best["grad_norm"], best["skipped"], rec["time_s"],
+                  (rec["step"] + 1) * per_step] + _param_values(space, best["theta"]))
+        if K > 1:
+            store.append("starts.csv", [[rec["step"], k, r["loss"], r["tracking"], r["penalty"],
+                                         int(np.sum(r["diverged"])), r["grad_norm"], r["skipped"]]
+                                        + _param_values(space, r["theta"]) for k, r in enumerate(lane)])
         store.append("history.csv", [row])
         history.append(dict(zip(header, row)))
         reason = rec["stop"]
-        say(f"  step {rec['step']:4d}  loss {rec['loss']:.5g}  penalty {rec['penalty']:.3g}  "
-            f"|g| {rec['grad_norm']:.3g}  {rec['time_s']:.2f} s{'  (skipped: non-finite)' if rec['skipped'] else ''}")
+        say(f"  step {rec['step']:4d}  loss {best['loss']:.5g}  penalty {best['penalty']:.3g}  "
+            f"|g| {best['grad_norm']:.3g}  {rec['time_s']:.2f} s{'  (skipped: non-finite)' if best['skipped'] else ''}"
+            + (f"  (best of {K} starts)" if K > 1 else ""))
     stopped = {"reason": reason, "message": STOPS[reason] + f" after {len(history)} steps"}
     say(f"  stopped: {stopped['message']}")
     return history, stopped, time.perf_counter() - t_loop
+
+
+STARTS_HEADER = ["step", "start", "loss", "tracking", "penalty", "diverged", "grad_norm", "skipped"]
+LANE_KEYS = ("loss", "tracking", "penalty", "J", "diverged", "margins", "grad_norm", "skipped", "theta")
+
+
+def _lanes(rec, K):
+    """A step record of `gradient.run` as K per-start records (the record itself when K = 1)."""
+    if K == 1:
+        return [rec]
+    return [{key: (rec[key][k].item() if np.ndim(rec[key][k]) == 0 else rec[key][k]) for key in LANE_KEYS}
+            for k in range(K)]
 
 
 def _param_values(space, theta):
@@ -265,8 +302,10 @@ def _param_values(space, theta):
 
 
 def _best_from(state_path):
+    """The best θ (P,) of the loop's state (of the start with the lowest best loss, multi-start)."""
     with np.load(state_path) as z:
-        return np.asarray(z["best_theta"])
+        theta, loss = np.asarray(z["best_theta"]), np.asarray(z["best_loss"])
+    return theta if theta.ndim == 1 else theta[int(np.argmin(np.nan_to_num(loss, nan=np.inf)))]
 
 
 def _write_gains(path, controller, vehicle, joints, writer):

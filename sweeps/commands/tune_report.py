@@ -101,47 +101,76 @@ def final_report(cfg, tuning, missions, holdout, initial, tuned, objective, out,
     return rep
 
 
-def run_baselines(cfg, missions, tuning, data, w, l_ref, m0, history, per_eval, out, say, dtype):
+def run_baselines(cfg, missions, tuning, holdout, data, w, l_ref, m0, history, per_eval, out, say, dtype):
     """Random search and CMA-ES on the same loss with budget_factor x the gradient's
-    rollouts; baselines.csv (method, generation, rollouts, best_loss, time_s), baselines.png
-    and a summary: each method's final best loss, and the rollouts the gradient run needed
-    to reach it."""
+    rollouts; baselines.csv (method, generation, rollouts, best_loss, time_s: seconds from
+    the method's start, its compilation included), baselines.png (against rollouts and
+    wall time) and a summary per method: final best loss, rollouts, wall time, the held-out
+    loss of its best gains (exact metrics, the report's seeds) and the rollouts and seconds
+    the gradient run needed to reach its final best loss."""
     import csv
     import jax.numpy as jnp
-    from tuning import baselines
     from ..engine import tuning_programs
-    grad_rollouts = len(history) * per_eval
-    budget = int(cfg["budget_factor"] * grad_rollouts)
-    batch_loss = tuning_programs.batch_loss(missions, tuning)
-    lr, m0j = jnp.asarray(l_ref, dtype), jnp.asarray(m0, dtype)
     grad_best = np.minimum.accumulate([h["loss"] for h in history])
     grad_x = [(h["step"] + 1) * per_eval for h in history]
-    curves, summary = {"gradient": (grad_x, list(grad_best))}, {}
-    rows = [["gradient", int(h["step"]), x, float(b), float(h["time_s"])] for h, x, b in zip(history, grad_x, grad_best)]
+    grad_t = np.cumsum([h["time_s"] for h in history])         # from the first step, its compilation included
+    curves, summary = {"gradient": (grad_x, list(grad_best), list(grad_t))}, {}
+    rows = [["gradient", int(h["step"]), x, float(b), float(t)]
+            for h, x, b, t in zip(history, grad_x, grad_best, grad_t)]
+    batch_loss = tuning_programs.batch_loss(missions, tuning)
+    args = (tuning, batch_loss, data, w, jnp.asarray(l_ref, dtype), jnp.asarray(m0, dtype))
+    best = {}
     for method in cfg["baselines"]:
-        gen = baselines.random_search if method == "random" else baselines.cma_es
-        xs, ys, t0 = [], [], time.perf_counter()
-        for rec in gen(tuning, batch_loss, data, w, lr, m0j, budget=budget, pop=cfg["population"], seed=cfg["seed"],
-                       dtype=dtype):
-            xs.append(rec["rollouts"])
-            ys.append(rec["best_loss"])
-            rows.append([method, rec["generation"], rec["rollouts"], rec["best_loss"], rec["time_s"]])
-        curves[method] = (xs, ys)
+        recs, wall = _baseline(method, args, int(cfg["budget_factor"] * len(history) * per_eval), cfg, dtype)
+        xs, ys, ts = ([r[k] for r in recs] for k in ("rollouts", "best_loss", "time_s"))
+        rows += [[method, r["generation"], r["rollouts"], r["best_loss"], r["time_s"]] for r in recs]
+        curves[method] = (xs, ys, ts)
         final = ys[-1] if ys else math.nan
-        hit = next((x for x, b in zip(grad_x, grad_best) if b <= final), None)
-        summary[method] = {"final_best_loss": final, "rollouts": xs[-1] if xs else 0,
-                           "wall_s": time.perf_counter() - t0, "gradient_rollouts_to_reach": hit,
-                           "gradient_fraction": (hit / xs[-1]) if (hit and xs) else None}
-        say(f"  {method}: best loss {final:.5g} after {xs[-1] if xs else 0} rollouts; gradient reached it "
-            + (f"after {hit} ({100 * hit / xs[-1]:.0f} % of the rollouts)" if hit else "never"))
+        i = next((i for i, b in enumerate(grad_best) if b <= final), None)
+        hit, hit_t = (grad_x[i], float(grad_t[i])) if i is not None else (None, None)
+        summary[method] = {"final_best_loss": final, "rollouts": xs[-1] if xs else 0, "wall_s": wall,
+                           "gradient_rollouts_to_reach": hit,
+                           "gradient_fraction": (hit / xs[-1]) if (hit and xs) else None,
+                           "gradient_time_to_reach": hit_t, "gradient_time_fraction": hit_t / wall if hit else None}
+        best[method] = recs[-1]["best_theta"] if recs else tuning.space.theta0
+        say(f"  {method}: best loss {final:.5g} after {xs[-1] if xs else 0} rollouts, {wall:.1f} s; gradient reached "
+            + (f"it after {hit} ({100 * hit / xs[-1]:.0f} % of the rollouts), {hit_t:.1f} s "
+               f"({100 * hit_t / wall:.0f} % of the time)" if hit else "it never"))
+    held = heldout_losses(missions, holdout, [tuning.space.gains(jnp.asarray(th, dtype)) for th in best.values()],
+                          cfg["weights"])
+    for method, h in zip(best, held):
+        summary[method]["holdout_loss"], summary[method]["holdout_diverged"] = h
     summary["gradient"] = {"final_best_loss": float(grad_best[-1]) if len(grad_best) else math.nan,
-                           "rollouts": grad_rollouts}
+                           "rollouts": len(history) * per_eval, "wall_s": float(grad_t[-1]) if len(grad_t) else 0.0}
     with open(out / "baselines.csv", "w", newline="") as f:
         wr = csv.writer(f)
         wr.writerow(["method", "generation", "rollouts", "best_loss", "time_s"])
         wr.writerows(rows)
     baselines_figure(out, curves)
     return summary
+
+
+def _baseline(method, args, budget, cfg, dtype):
+    """(records, wall seconds) of one gradient-free method run from the start (the first
+    generation compiles the population program unless this process has it)."""
+    from tuning import baselines
+    gen = baselines.random_search if method == "random" else baselines.cma_es
+    t0 = time.perf_counter()
+    recs = list(gen(*args, budget=budget, pop=cfg["population"], seed=cfg["seed"], dtype=dtype))
+    return recs, time.perf_counter() - t0
+
+
+def heldout_losses(missions, holdout, gain_sets, weights):
+    """[(held-out loss summed over the scenarios, diverged seeds)] per gain set, evaluated
+    two at a time (the report's compiled [initial, tuned] program)."""
+    out = []
+    for k in range(0, len(gain_sets), 2):
+        pair = gain_sets[k:k + 2]
+        res = holdout_eval(missions, holdout, pair + pair[-1:] * (2 - len(pair)))
+        for i in range(len(pair)):
+            s = [summarise(J[i], div[i], weights) for J, div in res.values()]
+            out.append((float(sum(x["loss"] for x in s)), int(sum(x["diverged"] for x in s))))
+    return out
 
 
 def pareto(cfg, tuning, opt, data, missions, holdout, l_ref, J0, m0, out, args, say, dtype, resolved):

@@ -20,7 +20,7 @@ DEFAULTS = {
     "risk": "mean", "cvar_alpha": 0.25, "stability_weight": 10.0, "margin_fraction": 0.1, "r_max": None,
     "eps_theta": 1e8, "patience": 15, "time_limit": None, "holdout": 64, "baselines": "",
     "budget_factor": 5.0, "population": 16, "pareto": 0, "uncertainty": None, "current_model": "fossen",
-    "control_dt": None, "substeps": None, "delay": None, "sensors": None,
+    "control_dt": None, "substeps": None, "delay": None, "sensors": None, "starts": 1, "start_spread": 0.5,
 }
 
 
@@ -46,7 +46,7 @@ def resolve(args) -> dict:
         v = getattr(args, k, None)
         if v is not None:
             cfg[k] = v
-    for k in ("seeds", "steps", "patience", "holdout", "population"):
+    for k in ("seeds", "steps", "patience", "holdout", "population", "starts"):
         v = cfg[k]
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:
             raise UsageError(f"--{k.replace('_', '-')} must be a positive integer, got {v!r}")
@@ -58,7 +58,7 @@ def resolve(args) -> dict:
         raise UsageError(f"--population must be at least 4 (CMA-ES needs 2 parents), got {cfg['population']}")
     if isinstance(cfg["pareto"], bool) or not isinstance(cfg["pareto"], int) or cfg["pareto"] < 0 or cfg["pareto"] == 1:
         raise UsageError(f"--pareto must be 0 (off) or an integer >= 2, got {cfg['pareto']!r}")
-    for k in ("lr", "clip", "budget_factor", "eps_theta"):
+    for k in ("lr", "clip", "budget_factor", "eps_theta", "start_spread"):
         v = cfg[k]
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
             raise UsageError(f"--{k.replace('_', '-')} must be a positive number, got {v!r}")

@@ -1,6 +1,7 @@
 """The compiled programs of `uvms tune`, built once per tuning structure in the process.
 
     step_fn = step(missions, tuning, opt, opt_settings(cfg), mode, checkpoint)   # gradient.make_step
+    multi   = multistep(missions, tuning, opt, opt_settings(cfg), mode, checkpoint)   # make_multistep
     loss_fn = loss(missions, tuning)                                        # gradient.make_loss
     batch   = batch_loss(missions, tuning)                                  # baselines.make_batch_loss
     fn      = holdout(mission, problem)                                     # jit(evaluate(problem, ·))
@@ -55,6 +56,13 @@ def step(missions, tuning, opt, settings: tuple, mode: str, checkpoint: int):
     from tuning import gradient
     key = ("step", structure(missions, tuning), tuple(settings), mode, int(checkpoint))
     return _get(key, lambda: gradient.make_step(tuning, opt, mode, checkpoint))
+
+
+def multistep(missions, tuning, opt, settings: tuple, mode: str, checkpoint: int):
+    """`gradient.make_multistep(tuning, opt, mode, checkpoint)`: K starts in one program."""
+    from tuning import gradient
+    key = ("multistep", structure(missions, tuning), tuple(settings), mode, int(checkpoint))
+    return _get(key, lambda: gradient.make_multistep(tuning, opt, mode, checkpoint))
 
 
 def loss(missions, tuning):

@@ -68,20 +68,25 @@ def tune_history(out, history, certified):
 
 
 def baselines_fig(curves):
-    """Best tuning loss against rollouts (log axis) of each method, step curves with markers
-    (a method without a generation in the budget says so in the legend); curves maps
-    method -> (rollouts (n,), best loss (n,))."""
+    """Best tuning loss of each method against rollouts (log axis) and, when the curves carry
+    times, against wall time from the method's start, its compilation included (second
+    panel): step curves with markers (a method without a generation in the budget says so
+    in the legend); curves maps method -> (rollouts (n,), best loss (n,)[, time_s (n,)])."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(6.5, 3.5), layout="constrained")
-    for name, (x, y) in curves.items():
-        ax.plot(x, y, "-o", ms=3, label=name if len(x) else f"{name} (none within the budget)",
-                drawstyle="steps-post")
-    ax.set_xlabel("rollouts")
-    ax.set_ylabel("best tuning loss")
-    ax.set_xscale("log")
-    _log_ticks(ax, "x", integer=True)
-    ax.grid(alpha=0.3)
-    _legend_right(ax)
+    timed = all(len(c) == 3 for c in curves.values())
+    fig, axs = plt.subplots(1, 2 if timed else 1, figsize=(11 if timed else 6.5, 3.5), layout="constrained",
+                            squeeze=False)
+    panels = [(axs[0, 0], 0, "rollouts")] + ([(axs[0, 1], 2, "wall time from the method's start [s]")] if timed else [])
+    for ax, col, xlabel in panels:
+        for name, c in curves.items():
+            ax.plot(c[col], c[1], "-o", ms=3, label=name if len(c[0]) else f"{name} (none within the budget)",
+                    drawstyle="steps-post")
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel("best tuning loss")
+        ax.set_xscale("log")
+        _log_ticks(ax, "x", integer=col == 0)
+        ax.grid(alpha=0.3)
+    _legend_right(axs[0, -1])
     return fig
 
 
