@@ -171,16 +171,17 @@ def cli_problem():
 
 
 def test_forward_gradient_matches_finite_differences(cli_problem):
-    """Forward mode (one jvp per parameter) on the CLI tests' problem, both parameters,
-    against fourth-order differences of its loss (the program `uvms tune` compiles for its
-    starting loss), rel ≤ 1e-6."""
+    """Forward mode (one jvp per parameter): the gradient inside the CLI's compiled step
+    (aux["grad"]) on the CLI tests' problem, both parameters, against fourth-order
+    differences of its loss (the program `uvms tune` compiles for its starting loss), rel ≤ 1e-6."""
     tun, opt, step, multi, m0, loss = cli_problem
     th0 = jnp.asarray(tun.space.theta0)
     args = (tun.data(), jnp.asarray(tun.objective.weights), jnp.ones(1), jnp.asarray(m0))
-    (L, aux), g = jax.jit(gradient.value_and_grad(tun, "forward", 1))(th0, *args)
+    _, _, L, aux, gnorm, finite = step(th0, opt.init(th0), *args)
+    g = np.asarray(aux["grad"])
     fd = _fd(lambda th: loss(th, *args)[0], th0)
-    np.testing.assert_allclose(np.asarray(g), fd, rtol=1e-6)
-    assert np.isfinite(float(L)) and np.all(np.abs(fd) > 0)
+    np.testing.assert_allclose(g, fd, rtol=1e-6)
+    assert bool(finite) and float(gnorm) == pytest.approx(np.linalg.norm(g), rel=1e-12) and np.all(np.abs(fd) > 0)
 
 
 def test_time_limit_counts_the_steps_after_the_first_and_says_so(cli_problem):

@@ -92,19 +92,21 @@ def value_and_grad(tuning: Tuning, mode: str = "reverse", checkpoint: int = 1):
 
 
 def _step(tuning: Tuning, opt: optax.GradientTransformation, mode: str, checkpoint: int):
-    """(θ, opt_state, data, w, l_ref, m0) -> (θ_new, opt_state_new, L, aux, |g|, finite), not jitted."""
+    """(θ, opt_state, data, w, l_ref, m0) -> (θ_new, opt_state_new, L, aux, |g|, finite), not jitted;
+    aux["grad"] is the gradient ∂L/∂θ (P,) itself."""
     vg = value_and_grad(tuning, mode, checkpoint)
 
     def step(theta, opt_state, data, w, l_ref, m0):
         (L, aux), g = vg(theta, data, w, l_ref, m0)
         updates, opt_state = opt.update(g, opt_state, theta)
         finite = jnp.isfinite(L) & jnp.all(jnp.isfinite(g))
-        return optax.apply_updates(theta, updates), opt_state, L, aux, jnp.linalg.norm(g), finite
+        return optax.apply_updates(theta, updates), opt_state, L, {**aux, "grad": g}, jnp.linalg.norm(g), finite
     return step
 
 
 def make_step(tuning: Tuning, opt: optax.GradientTransformation, mode: str = "reverse", checkpoint: int = 1):
-    """jit(θ, opt_state, data, w, l_ref, m0) -> (θ_new, opt_state_new, L, aux, |g|, finite)."""
+    """jit(θ, opt_state, data, w, l_ref, m0) -> (θ_new, opt_state_new, L, aux, |g|, finite)
+    (aux: the loss's, and "grad" ∂L/∂θ)."""
     return jax.jit(_step(tuning, opt, mode, checkpoint))
 
 

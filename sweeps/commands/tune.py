@@ -53,6 +53,8 @@ def add_parser(sub):
         epilog="Example (2 steps on 2 seeds of S1, 2 s missions; then the paper's S2 run):\n"
                "  uvms tune --config docs/examples/tune.toml --out runs/example-tune\n"
                "  uvms tune --scenario S2 --steps 60 --out runs/tune\n"
+               "Four starting points descended at once (one program), and the baselines on the clock:\n"
+               "  uvms tune --scenario S2 --starts 4 --baselines cmaes,random --out runs/tune-4\n"
                "Tuning for a 20 Hz controller with one period of delay and noisy sensors:\n"
                "  uvms tune --config docs/examples/tune.toml --control-dt 0.05 --delay 1 "
                "--sensors docs/examples/sensors_bluerov2.toml --out runs/example-tune-sensors\n\n"
