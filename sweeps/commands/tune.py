@@ -99,12 +99,7 @@ def add_parser(sub):
                    help="stop the gradient loop once the steps after the first have taken N seconds "
                         "(the first step compiles, or loads from the cache, and is not counted; "
                         "default: no limit). report.json says why the loop stopped")
-    t.add_argument("--starts", type=int, default=None, metavar="K",
-                   help="multi-start descent: K starting points descended in parallel in one program "
-                        "(the starting gains and K-1 log-normal perturbations of them, --start-spread); "
-                        "the best loss of any start wins (default 1)")
-    t.add_argument("--start-spread", type=float, default=None, metavar="SIGMA",
-                   help="σ of the log-normal perturbations of the extra starts: g0·exp(σ z) (default 0.5)")
+    _multistart_flags(t)
     t.add_argument("--holdout", type=int, default=None, help="held-out seeds of the final report (default 64)")
     t.add_argument("--baselines", default=None,
                    help="also run random,cmaes (either or both) at the same loss and budget (default: none)")
@@ -120,6 +115,15 @@ def add_parser(sub):
     plant_flags(t)
     common(t)
     return t
+
+
+def _multistart_flags(t):
+    t.add_argument("--starts", type=int, default=None, metavar="K",
+                   help="multi-start descent: K starting points descended in parallel in one program "
+                        "(the starting gains and K-1 log-normal perturbations of them, --start-spread); "
+                        "the best loss of any start wins (default 1)")
+    t.add_argument("--start-spread", type=float, default=None, metavar="SIGMA",
+                   help="σ of the log-normal perturbations of the extra starts: g0·exp(σ z) (default 0.5)")
 
 
 # --- the run ----------------------------------------------------------------------------
