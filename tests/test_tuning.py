@@ -165,7 +165,7 @@ def cli_problem():
     opt = gradient.optimizer(*settings)
     m0 = np.asarray(margins_of(space, jnp.asarray(space.theta0), m.nominal.M_hat, 1e8))
     step = tuning_programs.step([m], tun, opt, settings, "forward", 1)
-    multi = tuning_programs.multistep([m], tun, opt, settings, "forward", 1)
+    multi = tuning_programs.step([m], tun, opt, settings, "forward", 1, multi=True)
     loss = tuning_programs.loss([m], tun)
     return tun, opt, step, multi, m0, loss
 

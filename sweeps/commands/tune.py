@@ -258,8 +258,8 @@ def _loop(store, cfg, missions, tuning, opt, data, theta0, l_ref, m0, dtype, say
     write_units(store.path, tables, TUNE_UNITS)
     history = _read_history(store.path / "history.csv")
     per_step = baselines.rollouts_per_eval(tuning) * K
-    make = programs.step if K == 1 else programs.multistep
-    step_fn = make(missions, tuning, opt, programs.opt_settings(cfg), cfg["mode"], cfg["checkpoint"])
+    step_fn = programs.step(missions, tuning, opt, programs.opt_settings(cfg), cfg["mode"], cfg["checkpoint"],
+                            multi=K > 1)
     reason, t_loop = None, time.perf_counter()
     for rec in gradient.run(tuning, opt, step_fn, theta0, data, cfg["weights"], l_ref, m0, steps=cfg["steps"],
                             patience=cfg["patience"], time_limit=cfg["time_limit"], state_path=state_path,

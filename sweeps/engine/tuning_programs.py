@@ -1,7 +1,7 @@
 """The compiled programs of `uvms tune`, built once per tuning structure in the process.
 
     step_fn = step(missions, tuning, opt, opt_settings(cfg), mode, checkpoint)   # gradient.make_step
-    multi   = multistep(missions, tuning, opt, opt_settings(cfg), mode, checkpoint)   # make_multistep
+    multi   = step(..., multi=True)                                          # make_multistep
     loss_fn = loss(missions, tuning)                                        # gradient.make_loss
     batch   = batch_loss(missions, tuning)                                  # baselines.make_batch_loss
     fn      = holdout(mission, problem)                                     # jit(evaluate(problem, ·))
@@ -13,8 +13,8 @@ and jit retraces by itself when their shapes or static fields change. So two run
 process that differ only in those numbers (a notebook tuning twice, the Pareto points, the
 tests) share one compiled program, as `sweeps/engine/mission.py` does for missions. The key
 names the controllers by their `Mission.controller_name` (controllers and planners hold no
-numbers: `mission.runner` relies on the same). `clear()` forgets them (benchmarks that
-count compilation)."""
+numbers: `mission.runner` relies on the same). Benchmarks that count compilation run each
+method in a fresh process (benchmarks/tune_clock.py)."""
 
 from __future__ import annotations
 
@@ -50,19 +50,14 @@ def opt_settings(cfg) -> tuple:
     return tuple(cfg[k] for k in ("lr", "steps", "optimizer", "schedule", "clip"))
 
 
-def step(missions, tuning, opt, settings: tuple, mode: str, checkpoint: int):
-    """`gradient.make_step(tuning, opt, mode, checkpoint)`; `settings` the arguments `opt`
-    was made from (`opt_settings`), part of the key."""
+def step(missions, tuning, opt, settings: tuple, mode: str, checkpoint: int, multi: bool = False):
+    """`gradient.make_step(tuning, opt, mode, checkpoint)`, or with `multi` its multi-start
+    form `gradient.make_multistep`; `settings` the arguments `opt` was made from
+    (`opt_settings`), part of the key."""
     from tuning import gradient
-    key = ("step", structure(missions, tuning), tuple(settings), mode, int(checkpoint))
-    return _get(key, lambda: gradient.make_step(tuning, opt, mode, checkpoint))
-
-
-def multistep(missions, tuning, opt, settings: tuple, mode: str, checkpoint: int):
-    """`gradient.make_multistep(tuning, opt, mode, checkpoint)`: K starts in one program."""
-    from tuning import gradient
-    key = ("multistep", structure(missions, tuning), tuple(settings), mode, int(checkpoint))
-    return _get(key, lambda: gradient.make_multistep(tuning, opt, mode, checkpoint))
+    make = gradient.make_multistep if multi else gradient.make_step
+    key = ("multistep" if multi else "step", structure(missions, tuning), tuple(settings), mode, int(checkpoint))
+    return _get(key, lambda: make(tuning, opt, mode, checkpoint))
 
 
 def loss(missions, tuning):
@@ -84,10 +79,3 @@ def holdout(mission, prob):
     key = ("holdout", mission.controller_name, mission.planner is not None,
            sensor_structure(mission.sensors, mission.scenario.dt))
     return _get(key, lambda: jax.jit(lambda v, d: evaluate(prob, v, d)))
-
-
-def clear():
-    """Forget every program (and JAX's in-memory caches): the next run compiles again."""
-    import jax
-    _PROGRAMS.clear()
-    jax.clear_caches()
