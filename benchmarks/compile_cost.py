@@ -1,7 +1,7 @@
 """Compile time and steady-state speed of the programs a user waits for, one table.
 
     python benchmarks/compile_cost.py [--programs plant1,plant1024,s2,s3,sweep,table,grad] [--repeats 3]
-                                      [--duration 50] [--grad-duration 10]
+                                      [--duration 50] [--grad-duration 10] [--default-emitters]
 
 Per program: trace + lower time, XLA compile time (`jax.stages`: `.lower()` then
 `.compile()`, no persistent cache), and the median of --repeats timed runs after
@@ -13,6 +13,11 @@ compilation, as steps/s (plant: batch × 200 steps / s; missions: control period
                         call less a second one)
     table               the whole of `uvms table` as one program (every lane of the table)
     grad                the tuning gradient (S2, 8 seeds, --checkpoint 1), --grad-duration s
+
+Each program is compiled with the options the commands use (`sweeps/engine/compile_options.py`:
+the missions, the table and the gradient with the fast-compiling emitters, the plant and the
+sweep with XLA's defaults); --default-emitters compiles every one with XLA's defaults (to
+measure what those options buy, run it with and without, one after the other).
 
 Run it at two commits to compare (the machine is shared: compare runs made back to back).
 Prints one JSON object; progress on stderr.
@@ -53,7 +58,11 @@ def main():
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--duration", type=float, default=50.0)
     ap.add_argument("--grad-duration", type=float, default=10.0)
+    ap.add_argument("--default-emitters", action="store_true", help="XLA's default compiler options everywhere")
     a = ap.parse_args()
+    if a.default_emitters:
+        import os
+        os.environ["UVMS_DEFAULT_EMITTERS"] = "1"
     import jax
     jax.config.update("jax_enable_compilation_cache", False)
     import jax.numpy as jnp
@@ -117,7 +126,11 @@ def main():
             th = jnp.asarray(space.theta0, f32)
             args = (th, tun.data(), jnp.asarray(tun.objective.weights, f32), jnp.ones(1, f32),
                     margins_of(space, th, mis.nominal.M_hat, 1e8))
-            fn = jax.jit(gradient.value_and_grad(tun, "reverse", 1))
+            try:
+                from sweeps.engine.compile_options import fast
+            except ImportError:                      # older commits: XLA's defaults
+                fast = dict
+            fn = jax.jit(gradient.value_and_grad(tun, "reverse", 1), compiler_options=fast())
             lo, co, run = _timed(fn, args, a.repeats)
             rate = 8 * mis.scenario.steps / run
         else:

@@ -13,7 +13,8 @@ forward loss, and peak_bytes with its ratio to the forward loss; "per_rollout_s"
 over the rollouts of one evaluation (seeds x starts). --starts K evaluates K starting
 points in one vmapped program (multi-start descent: `tuning.gradient.make_multistep`). All
 programs run in this process on the same inputs (default preset, S2, proposed, the tuning
-seeds' default disturbances), one host device.
+seeds' default disturbances), one host device, compiled as `uvms tune` compiles its step
+(`sweeps/engine/compile_options.py`; UVMS_DEFAULT_EMITTERS=1: XLA's defaults).
 """
 
 from __future__ import annotations
@@ -54,6 +55,7 @@ def measure(a, seeds):
     import numpy as np
     import uvms_jax as U
     from sweeps.engine.batch import draws
+    from sweeps.engine.compile_options import fast
     from sweeps.engine.mission import build
     from sweeps.config.uncertainty import disturbance_spec
     from tuning import gradient
@@ -80,7 +82,7 @@ def measure(a, seeds):
             f = gradient.value_and_grad(tun, "reverse", int(name[len("reverse_ckpt"):] or 1))
         else:
             raise SystemExit(f"unknown program {name!r} (forward_loss, forward_mode, reverse, reverse_ckpt[L])")
-        return jax.jit(f if a.starts == 1 else jax.vmap(f, in_axes=(0,) + (None,) * 4))
+        return jax.jit(f if a.starts == 1 else jax.vmap(f, in_axes=(0,) + (None,) * 4), compiler_options=fast())
 
     run = {"seeds": seeds, "parameters": space.size, "programs": {}}
     for name in a.modes.split(","):

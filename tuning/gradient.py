@@ -104,23 +104,27 @@ def _step(tuning: Tuning, opt: optax.GradientTransformation, mode: str, checkpoi
     return step
 
 
-def make_step(tuning: Tuning, opt: optax.GradientTransformation, mode: str = "reverse", checkpoint: int = 1):
+def make_step(tuning: Tuning, opt: optax.GradientTransformation, mode: str = "reverse", checkpoint: int = 1,
+              compiler_options: dict | None = None):
     """jit(θ, opt_state, data, w, l_ref, m0) -> (θ_new, opt_state_new, L, aux, |g|, finite)
-    (aux: the loss's, and "grad" ∂L/∂θ)."""
-    return jax.jit(_step(tuning, opt, mode, checkpoint))
+    (aux: the loss's, and "grad" ∂L/∂θ); `compiler_options` go to `jax.jit`."""
+    return jax.jit(_step(tuning, opt, mode, checkpoint), compiler_options=compiler_options)
 
 
-def make_multistep(tuning: Tuning, opt: optax.GradientTransformation, mode: str = "reverse", checkpoint: int = 1):
+def make_multistep(tuning: Tuning, opt: optax.GradientTransformation, mode: str = "reverse", checkpoint: int = 1,
+                   compiler_options: dict | None = None):
     """Multi-start: jit(Θ (K, P), opt states (leading K), data, w, l_ref (K, n_problems),
     m0 (K, 4)) -> the outputs of `make_step` with a leading axis K. K starts descend in one
     vmapped program (K × seeds lanes per rollout), each with its own optimiser state, NaN
     guard and stability hinge; lane k is the single-start step from Θ[k]."""
-    return jax.jit(jax.vmap(_step(tuning, opt, mode, checkpoint), in_axes=(0, 0, None, None, 0, 0)))
+    return jax.jit(jax.vmap(_step(tuning, opt, mode, checkpoint), in_axes=(0, 0, None, None, 0, 0)),
+                   compiler_options=compiler_options)
 
 
-def make_loss(tuning: Tuning, checkpoint: int = 0):
+def make_loss(tuning: Tuning, checkpoint: int = 0, compiler_options: dict | None = None):
     """jit(θ, data, w, l_ref, m0) -> (L, aux): the loss alone (no gradient)."""
-    return jax.jit(lambda th, d, w, l, m: tuning.loss(th, d, w, l, m, checkpoint=checkpoint))
+    return jax.jit(lambda th, d, w, l, m: tuning.loss(th, d, w, l, m, checkpoint=checkpoint),
+                   compiler_options=compiler_options)
 
 
 def save_state(path, theta, best_theta, best_loss, opt_state, step, stale):

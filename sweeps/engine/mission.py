@@ -183,12 +183,13 @@ def runner(mission: Mission, record: bool):
         return _RUNNERS[key]
     import jax
     from uvms_jax.rollout import simulate
+    from .compile_options import fast
     controller, planner = mission.controller, mission.planner
 
     def run(gains, scn, model, nominal, q0, planner_params, dist, sensors=None):
         return simulate(model, controller, gains, nominal, scn, dist, record=record, q0=q0,
                         planner=planner, planner_params=planner_params, sensors=sensors)
-    _RUNNERS[key] = jax.jit(run)
+    _RUNNERS[key] = jax.jit(run, compiler_options=fast())      # compile-bound: compile_options
     return _RUNNERS[key]
 
 

@@ -98,6 +98,7 @@ class Job:
         import jax
         from uvms_jax import ik
         from uvms_jax.rollout import simulate
+        from .compile_options import fast
         from .mission import switch_controller
         controller, planner = switch_controller(), ik.make()
 
@@ -107,7 +108,7 @@ class Job:
                                        planner_params=planner_params, sensors=sensors)
                 return J, carry.diverged, carry.health
             return jax.vmap(one)(gains, scn)
-        _PROGRAM[key] = jax.jit(fn)
+        _PROGRAM[key] = jax.jit(fn, compiler_options=fast())    # compile-bound: compile_options
         return _PROGRAM[key]
 
     def arguments(self):

@@ -13,7 +13,9 @@ and jit retraces by itself when their shapes or static fields change. So two run
 process that differ only in those numbers (a notebook tuning twice, the Pareto points, the
 tests) share one compiled program, as `sweeps/engine/mission.py` does for missions. The key
 names the controllers by their `Mission.controller_name` (controllers and planners hold no
-numbers: `mission.runner` relies on the same). Benchmarks that count compilation run each
+numbers: `mission.runner` relies on the same). The step, loss and held-out programs are
+compile-bound (`compile_options.fast`); CMA-ES's population program runs long batches and
+keeps XLA's defaults. Benchmarks that count compilation run each
 method in a fresh process (benchmarks/tune_clock.py)."""
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import dataclasses
 
 import numpy as np
 
+from .compile_options import fast
 from .mission import sensor_structure
 
 _PROGRAMS: dict = {}
@@ -57,13 +60,13 @@ def step(missions, tuning, opt, settings: tuple, mode: str, checkpoint: int, mul
     from tuning import gradient
     make = gradient.make_multistep if multi else gradient.make_step
     key = ("multistep" if multi else "step", structure(missions, tuning), tuple(settings), mode, int(checkpoint))
-    return _get(key, lambda: make(tuning, opt, mode, checkpoint))
+    return _get(key, lambda: make(tuning, opt, mode, checkpoint, compiler_options=fast()))
 
 
 def loss(missions, tuning):
     """`gradient.make_loss(tuning)`: the smooth loss alone."""
     from tuning import gradient
-    return _get(("loss", structure(missions, tuning)), lambda: gradient.make_loss(tuning))
+    return _get(("loss", structure(missions, tuning)), lambda: gradient.make_loss(tuning, compiler_options=fast()))
 
 
 def batch_loss(missions, tuning):
@@ -78,4 +81,4 @@ def holdout(mission, prob):
     from tuning.evaluate import evaluate
     key = ("holdout", mission.controller_name, mission.planner is not None,
            sensor_structure(mission.sensors, mission.scenario.dt))
-    return _get(key, lambda: jax.jit(lambda v, d: evaluate(prob, v, d)))
+    return _get(key, lambda: jax.jit(lambda v, d: evaluate(prob, v, d), compiler_options=fast()))
