@@ -52,6 +52,36 @@ def _timed(fn, args, repeats):
     return lower_s, compile_s, statistics.median(ts)
 
 
+def _grad_program(model, duration):
+    """(jitted value-and-grad, its arguments, seeds x periods) of the tuning gradient: S2,
+    proposed, 8 seeds, --checkpoint 1, compiled as `uvms tune` compiles its step."""
+    import jax
+    import jax.numpy as jnp
+    from sweeps.engine.batch import draws
+    from sweeps.engine.mission import build
+    try:                                     # older commits kept it in sweeps.commands.tune
+        from sweeps.commands.tune import disturbance_spec
+    except ImportError:
+        from sweeps.config.uncertainty import disturbance_spec as _spec
+        disturbance_spec = lambda path: _spec(path, "compile_cost")     # noqa: E731
+    try:
+        from sweeps.engine.compile_options import fast
+    except ImportError:                      # older commits: XLA's defaults
+        fast = dict
+    from tuning import gradient
+    from tuning.objective import Objective, Tuning, margins_of, problem_from_mission
+    from tuning.params import GainOption, GainSpace
+    f32 = jnp.float32
+    mis = build(model, "S2", "proposed", None, duration, f32)
+    space = GainSpace.make(mis.gains.vehicle, default=GainOption(tie="axis"))
+    tun = Tuning(space, (problem_from_mission(mis, draws(mis, 8, 0, disturbance_spec(None))),), Objective(), True)
+    th = jnp.asarray(space.theta0, f32)
+    args = (th, tun.data(), jnp.asarray(tun.objective.weights, f32), jnp.ones(1, f32),
+            margins_of(space, th, mis.nominal.M_hat, 1e8))
+    fn = jax.jit(gradient.value_and_grad(tun, "reverse", 1), compiler_options=fast())
+    return fn, args, 8 * mis.scenario.steps
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--programs", default="plant1,plant1024,s2,s3,sweep,table,grad")
@@ -110,29 +140,9 @@ def main():
             run = time.perf_counter() - t0
             lo, co, rate = 0.0, first - run, 1024 * mis.scenario.steps / run
         elif name == "grad":
-            from sweeps.engine.batch import draws
-            try:                                     # older commits kept it in sweeps.commands.tune
-                from sweeps.commands.tune import disturbance_spec
-            except ImportError:
-                from sweeps.config.uncertainty import disturbance_spec as _spec
-                disturbance_spec = lambda path: _spec(path, "compile_cost")     # noqa: E731
-            from tuning import gradient
-            from tuning.objective import Objective, Tuning, margins_of, problem_from_mission
-            from tuning.params import GainOption, GainSpace
-            mis = build(model, "S2", "proposed", None, a.grad_duration, f32)
-            space = GainSpace.make(mis.gains.vehicle, default=GainOption(tie="axis"))
-            tun = Tuning(space, (problem_from_mission(mis, draws(mis, 8, 0, disturbance_spec(None))),),
-                         Objective(), True)
-            th = jnp.asarray(space.theta0, f32)
-            args = (th, tun.data(), jnp.asarray(tun.objective.weights, f32), jnp.ones(1, f32),
-                    margins_of(space, th, mis.nominal.M_hat, 1e8))
-            try:
-                from sweeps.engine.compile_options import fast
-            except ImportError:                      # older commits: XLA's defaults
-                fast = dict
-            fn = jax.jit(gradient.value_and_grad(tun, "reverse", 1), compiler_options=fast())
+            fn, args, lanes = _grad_program(model, a.grad_duration)
             lo, co, run = _timed(fn, args, a.repeats)
-            rate = 8 * mis.scenario.steps / run
+            rate = lanes / run
         else:
             raise SystemExit(f"unknown program {name!r}")
         res["programs"][name] = {"lower_s": round(lo, 2), "compile_s": round(co, 2), "run_s": run,
