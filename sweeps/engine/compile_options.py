@@ -4,16 +4,18 @@
 
 On the CPU, `fast()` turns XLA's MLIR fusion emitters off (`xla_cpu_use_fusion_emitters`),
 so that every fused loop is emitted by XLA's older LLVM IR emitters. Per program, float32,
-default preset, no cache, one device of the 2-core CPU (`python benchmarks/compile_cost.py`
-with and without `--fast-compile`, one run after the other):
+default preset, no cache, one device of the 2-core CPU (`python benchmarks/compile_cost.py
+--default-emitters`, then without; the gradient's range over five and three runs):
 
-    program                                   compile [s]     speed after compilation
-    tuning gradient, S2 10 s, 8 seeds         55.6 -> 35.8    the same (1.02 s per step)
-    S2 mission, 50 s                           4.9 -> 2.7     13 % faster
-    `uvms table`, 37 lanes                    16.9 -> 13.3    the same (2 % slower)
-    sweep engine, 256 x 4 lanes               21.2 -> 15.6    9 % slower
-    open-loop plant, batch 1024               14.7 -> 10.6    39 % slower
+    program                                   compile [s]          speed after compilation
+    tuning gradient, S2 10 s, 8 seeds         47-65 -> 36-39       the same within 4 %
+    S2 mission, 50 s                           4.4 -> 2.9          the same (4 % faster)
+    S3 mission, 50 s                          10.2 -> 7.0          the same (5 % faster)
+    `uvms table`, 37 lanes                    14.4 -> 13.3         1-8 % slower
+    sweep engine, 256 x 4 lanes               21.2 -> 15.6         9 % slower
+    open-loop plant, batch 1024               14.7 -> 10.6         39 % slower
 
+(the last two with XLA_FLAGS=--xla_cpu_use_fusion_emitters=false, on every program).
 So it is used where the user waits for the compiler (a mission, the table, the tuning
 step, loss and held-out programs) and not where a long batched run dominates (sweeps,
 Monte Carlo, CMA-ES's population program, `uvms bench`). The numbers differ from the
