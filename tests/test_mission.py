@@ -29,3 +29,17 @@ def test_model_file_q0_is_the_missions(tmp_path):
     # a preset carries its own file's q0
     np.testing.assert_array_equal(np.asarray(u.load_preset("phoenix_smart3s").arm.q0),
                                   u.io.q0_of(u.io.preset_spec("phoenix_smart3s")))
+
+
+def test_fast_compile_options_are_probed(monkeypatch):
+    """The compile-bound programs' options: kept when this XLA compiles with them, dropped
+    (no options) when it does not, and off with UVMS_DEFAULT_EMITTERS=1."""
+    from sweeps.engine import compile_options as co
+    assert co._probe({"xla_uvms_no_such_option": True}) == {}
+    assert co._probe(co.FAST_CPU) == co.FAST_CPU          # this jaxlib (0.10) knows it: if not, the speed-up is gone
+    monkeypatch.setattr(co, "_FAST", None)
+    monkeypatch.setenv(co.ENV_DEFAULT, "1")
+    assert co.fast() == {}
+    monkeypatch.setattr(co, "_FAST", None)
+    monkeypatch.delenv(co.ENV_DEFAULT)
+    assert co.fast() == co.FAST_CPU
