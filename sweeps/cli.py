@@ -11,7 +11,9 @@
 
 Compiled programs are kept on disk (~/.cache/uvms-jax, or $XDG_CACHE_HOME/uvms-jax, or
 $JAX_COMPILATION_CACHE_DIR), so a second run of a command skips compilation; --no-cache
-or UVMS_NO_CACHE=1 turns that off. Input errors exit with status 2 and one line on standard error, never a traceback.
+or UVMS_NO_CACHE=1 turns that off. Single missions, the table and tuning compile with XLA's
+faster-compiling loop emitters (UVMS_DEFAULT_EMITTERS=1: XLA's defaults).
+Input errors exit with status 2 and one line on standard error, never a traceback.
 The input files (model, URDF, gains, sweep design, uncertainty, tune config, sensors) are
 described in docs/formats.md, with an example each; runnable examples are in docs/examples/.
 Every mission command takes the plant flags --control-dt, --substeps, --delay and --sensors
