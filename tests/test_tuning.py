@@ -272,6 +272,29 @@ def test_non_finite_steps_are_guarded(cli_problem):
     np.testing.assert_array_equal(np.asarray(new), np.asarray(th))     # θ unchanged
 
 
+def test_non_finite_step_backs_off_halfway():
+    """`run`: after a step with a non-finite gradient θ goes halfway back to the last point
+    whose step was finite (that point's update is not retried: a deterministic NaN would
+    skip forever); per start with several starts. A stand-in step (θ + 1, non-finite from
+    θ ≥ 2.5) keeps this free of rollouts."""
+    def fake_step(theta, state, data, w, l_ref, m0):
+        finite = theta[..., 0] < 2.5
+        lanes = theta.shape[:-1]
+        aux = {"tracking": jnp.zeros(lanes), "penalty": jnp.zeros(lanes), "J_mean": jnp.zeros(lanes + (1, 8)),
+               "diverged": jnp.zeros(lanes + (1,), int), "margins": jnp.zeros(lanes + (4,))}
+        return theta + 1.0, state, jnp.sum(theta, -1), aux, jnp.ones(lanes), finite
+
+    opt = gradient.optimizer(0.1, 6, schedule="constant")
+    tun = None
+    kw = dict(steps=6, patience=100)
+    single = [float(r["theta"][0]) for r in gradient.run(tun, opt, fake_step, np.zeros(1), None, np.ones(8),
+                                                          np.ones(1), np.zeros(4), **kw)]
+    assert single == [0.0, 1.0, 2.0, 3.0, 2.5, 2.25]
+    multi = [r["theta"][:, 0].tolist() for r in gradient.run(tun, opt, fake_step, np.array([[0.0], [10.0]]), None,
+                                                              np.ones(8), np.ones(1), np.zeros(4), **kw)]
+    assert [m[0] for m in multi] == single and all(m[1] == 10.0 for m in multi)   # no finite point to go back to
+
+
 # --- CLI -------------------------------------------------------------------------------
 
 def run_cli(capsys, *argv):

@@ -21,8 +21,11 @@ costs ~4.9× the loss-only forward pass in time and ~130× in memory, three leve
 stored trajectory at all; cheaper than reverse only for a handful of parameters (tied
 gains).
 
-NaN guards: a step whose loss or gradient is not finite leaves θ and the optimiser state
-unchanged (`optax.apply_if_finite`) and is counted in the record (`skipped`). Early
+NaN guards: a step whose loss or gradient is not finite leaves the optimiser state unchanged
+(`optax.apply_if_finite`) and is counted in the record (`skipped`); `run` then backs off,
+θ ← θ_ok + ½ (θ − θ_ok) with θ_ok the last point whose step was finite (a point with a
+non-finite gradient stays one: retrying it would skip forever, and apply_if_finite applies
+its update after `max_skips` consecutive skips). Early
 stopping: `patience` steps without the loss improving on the best by more than `rel_tol`
 (the best θ is the lowest loss seen, however small the improvement).
 Checkpoint / resume: `save_state` / `load_state` write θ, the best θ, the optimiser state
@@ -182,6 +185,8 @@ def run(tuning: Tuning, opt, step_fn, theta0, data, weights, l_ref, m0, *, steps
     if starts is not None:
         l_ref = jnp.broadcast_to(l_ref, (starts, l_ref.shape[-1]))
         m0 = jnp.broadcast_to(m0, (starts, m0.shape[-1]))
+    ok_theta = theta                     # the last point whose step was finite (the back-off anchor;
+                                         # a resumed run starts it afresh)
     t_start = None                       # set after the first step (which compiles)
     for k in range(k0, steps):
         if stale >= patience:
@@ -205,12 +210,26 @@ def run(tuning: Tuning, opt, step_fn, theta0, data, weights, l_ref, m0, *, steps
                "margins": np.asarray(aux["margins"], np.float64), "grad_norm": _value(gnorm),
                "skipped": _value(~finite), "time_s": dt, "theta": th_np,
                "best_loss": _value(best_loss), "best_theta": best_theta, "stop": stop}
-        theta, opt_state = new_theta, new_state
+        next_theta = _advance(theta, new_theta, ok_theta, finite)
+        ok_theta = jnp.where(_lanes(finite, theta), theta, ok_theta)          # θ_k's step was finite
+        theta, opt_state = next_theta, new_state
         yield rec
         if state_path is not None:
             save_state(state_path, theta, best_theta, best_loss, opt_state, k + 1, stale)
         if stop is not None:
             break
+
+
+def _lanes(flag, theta):
+    """A per-start flag (K,) broadcast against θ (K, P); a scalar flag as it is."""
+    flag = jnp.asarray(flag)
+    return flag[..., None] if flag.ndim else flag
+
+
+def _advance(theta, new_theta, ok_theta, finite):
+    """θ after a step: its update where the step was finite, else halfway back to the last
+    finite point, θ_ok + ½ (θ − θ_ok) (per start)."""
+    return jnp.where(_lanes(finite, theta), new_theta, ok_theta + 0.5 * (theta - ok_theta))
 
 
 def _value(x):
