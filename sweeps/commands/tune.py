@@ -73,8 +73,9 @@ def add_parser(sub):
     t.add_argument("--steps", type=int, default=None, help="optimiser steps at most (default 60)")
     t.add_argument("--lr", type=float, default=None,
                    help="learning rate in log-gain space (default 0.1: about 10 %% per step; on S2, "
-                        "0.3 passes CMA-ES's loss in 8 steps instead of 18 but ends higher: README, "
-                        "'Tuners on the clock')")
+                        "0.2 reaches the default's final loss in 21 steps instead of 60, 0.3 passes "
+                        "CMA-ES's loss in 8 steps instead of 18 but ends higher: README, 'Tuners on "
+                        "the clock')")
     t.add_argument("--optimizer", default=None, help="adam (default) | sgd")
     t.add_argument("--schedule", default=None, help="cosine (default, to lr/10) | exponential | constant")
     t.add_argument("--clip", type=float, default=None, help="gradient global-norm clip (default 1)")
