@@ -211,7 +211,7 @@ def run(tuning: Tuning, opt, step_fn, theta0, data, weights, l_ref, m0, *, steps
                "skipped": _value(~finite), "time_s": dt, "theta": th_np,
                "best_loss": _value(best_loss), "best_theta": best_theta, "stop": stop}
         next_theta = _advance(theta, new_theta, ok_theta, finite)
-        ok_theta = jnp.where(_lanes(finite, theta), theta, ok_theta)          # θ_k's step was finite
+        ok_theta = jnp.where(_lanes(finite), theta, ok_theta)          # θ_k's step was finite
         theta, opt_state = next_theta, new_state
         yield rec
         if state_path is not None:
@@ -220,7 +220,7 @@ def run(tuning: Tuning, opt, step_fn, theta0, data, weights, l_ref, m0, *, steps
             break
 
 
-def _lanes(flag, theta):
+def _lanes(flag):
     """A per-start flag (K,) broadcast against θ (K, P); a scalar flag as it is."""
     flag = jnp.asarray(flag)
     return flag[..., None] if flag.ndim else flag
@@ -229,7 +229,7 @@ def _lanes(flag, theta):
 def _advance(theta, new_theta, ok_theta, finite):
     """θ after a step: its update where the step was finite, else halfway back to the last
     finite point, θ_ok + ½ (θ − θ_ok) (per start)."""
-    return jnp.where(_lanes(finite, theta), new_theta, ok_theta + 0.5 * (theta - ok_theta))
+    return jnp.where(_lanes(finite), new_theta, ok_theta + 0.5 * (theta - ok_theta))
 
 
 def _value(x):
