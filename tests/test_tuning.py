@@ -295,6 +295,16 @@ def test_non_finite_step_backs_off_halfway():
     assert [m[0] for m in multi] == single and all(m[1] == 10.0 for m in multi)   # no finite point to go back to
 
 
+def test_baselines_curve_skips_non_finite_steps():
+    """The gradient's curve in baselines.csv: the best loss over the steps whose gradient was
+    finite (a NaN loss or a skipped step's loss does not count, nor poison what follows)."""
+    from sweeps.commands.tune_report import best_so_far
+    rows = [{"loss": 5.0, "skipped": False}, {"loss": 3.0, "skipped": True}, {"loss": 4.0, "skipped": False},
+            {"loss": math.nan, "skipped": True}, {"loss": 4.5, "skipped": False}]
+    assert best_so_far(rows).tolist() == [5.0, 5.0, 4.0, 4.0, 4.0]
+    assert np.isnan(best_so_far([{"loss": math.nan, "skipped": True}])[0])
+
+
 # --- CLI -------------------------------------------------------------------------------
 
 def run_cli(capsys, *argv):

@@ -101,6 +101,14 @@ def final_report(cfg, tuning, missions, holdout, initial, tuned, objective, out,
     return rep
 
 
+def best_so_far(history) -> np.ndarray:
+    """The gradient run's best loss after each step (history rows): the lowest loss of the
+    steps whose gradient was finite, as `tuning.gradient.run` keeps it for the gains it writes
+    (a skipped step's loss, or a NaN one, does not count; NaN until a step counts)."""
+    losses = [math.nan if h["skipped"] else h["loss"] for h in history]
+    return np.fmin.accumulate(np.asarray(losses, float)) if losses else np.zeros(0)
+
+
 def run_baselines(cfg, missions, tuning, holdout, data, w, l_ref, m0, history, per_eval, out, say, dtype):
     """Random search and CMA-ES on the same loss with budget_factor x the gradient's
     rollouts; baselines.csv (method, generation, rollouts, best_loss, time_s: seconds from
@@ -111,7 +119,7 @@ def run_baselines(cfg, missions, tuning, holdout, data, w, l_ref, m0, history, p
     import csv
     import jax.numpy as jnp
     from ..engine import tuning_programs
-    grad_best = np.minimum.accumulate([h["loss"] for h in history])
+    grad_best = best_so_far(history)
     grad_x = [(h["step"] + 1) * per_eval for h in history]
     grad_t = np.cumsum([h["time_s"] for h in history])         # from the first step, its compilation included
     curves, summary = {"gradient": (grad_x, list(grad_best), list(grad_t))}, {}
