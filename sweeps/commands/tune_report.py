@@ -106,7 +106,7 @@ def best_so_far(history) -> np.ndarray:
     steps whose gradient was finite, as `tuning.gradient.run` keeps it for the gains it writes
     (a skipped step's loss, or a NaN one, does not count; NaN until a step counts)."""
     losses = [math.nan if h["skipped"] else h["loss"] for h in history]
-    return np.fmin.accumulate(np.asarray(losses, float)) if losses else np.zeros(0)
+    return np.fmin.accumulate(np.asarray(losses, float))
 
 
 def run_baselines(cfg, missions, tuning, holdout, data, w, l_ref, m0, history, per_eval, out, say, dtype):
