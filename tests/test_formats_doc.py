@@ -266,7 +266,7 @@ def test_example_file_parses(name, tmp_path):
     assert anchor in FORMATS
     assert PARSERS[anchor](text, tmp_path) is not None
     prose = re.sub(r"^```.*?^```", "", sections()[anchor], flags=re.M | re.S)
-    if f"docs/examples/{name}" in prose:           # the example the section shows is this file
+    if f"Example (`docs/examples/{name}`" in prose:    # the example the section shows is this file
         assert example(anchor)[1] == text, f"{name} differs from the example of docs/formats.md#{anchor}"
 
 

@@ -468,3 +468,51 @@ def test_cli_bad_config_exits_2(capsys, tmp_path, body, needle):
     rc, _, err = run_cli(capsys, "tune", "--config", str(cfg), "--duration", "0.05", "--out", str(tmp_path / "o"))
     lines = [l for l in err.splitlines() if l.strip()]
     assert rc == 2 and len(lines) == 1 and needle in lines[0], err
+
+
+# --- robust tuning: one plant draw per seed ---------------------------------------------
+
+def test_robust_seeds_run_their_own_plant():
+    """With model draws, seed s of the tuning loss runs the plant perturb(model, draw_s) under
+    the controller's nominal model: its smooth J equals that of the same seed on a problem
+    whose model is that plant (float64, exact), and a draw of ones is the nominal plant."""
+    from tuning.objective import rollouts
+    from uvms_jax.uncertainty import perturb
+    m = build(U.load_model_file(MODEL), "S2", "proposed", None, 0.2, jnp.float64)
+    space = GainSpace.make(m.gains.vehicle, {}, ["K_s", "K_lambda"], GainOption(tie="identity"))
+    d = draws(m, 2, 0, SPEC)
+    v = {"mass_scale": jnp.array([1.0, 1.1]), "payload": jnp.array([0.0, 5.0])}
+    th = jnp.asarray(space.theta0)
+    f = jax.jit(lambda prob, data: rollouts(space, prob, th, data), static_argnums=0)
+    robust = problem_from_mission(m, d, v)
+    J_r, _ = f(dataclasses.replace(robust, data=None), robust.data)
+    nominal = problem_from_mission(m, d)
+    plant1 = dataclasses.replace(nominal.data, model=perturb(m.model, {"mass_scale": 1.1, "payload": 5.0}))
+    J_n, _ = f(dataclasses.replace(nominal, data=None), nominal.data)
+    J_1, _ = f(dataclasses.replace(nominal, data=None), plant1)
+    np.testing.assert_allclose(J_r[0], J_n[0], rtol=1e-12)
+    np.testing.assert_allclose(J_r[1], J_1[1], rtol=1e-12)
+    assert np.all(np.abs(np.asarray(J_r[1, :6] - J_n[1, :6])) > 1e-9 * np.abs(np.asarray(J_n[1, :6])))
+
+
+def test_robust_tune_draws_one_plant_per_seed(tmp_path):
+    """`uvms tune --uncertainty FILE` with model quantities: every tuning seed and every
+    held-out seed gets a plant draw (fixed over the run, other values for the held-out seeds);
+    without model quantities every seed runs the nominal plant."""
+    from sweeps.cli import build_parser
+    from sweeps.commands import tune
+    spec = Path(__file__).parent.parent / "docs" / "examples" / "robust_tune.toml"
+    for path, robust in ((spec, True), (None, False)):
+        argv = ["tune", "--model", MODEL, "--duration", "0.05", "--seeds", "4", "--holdout", "6", "--x64"]
+        args = build_parser().parse_args(argv + (["--uncertainty", str(path)] if path else []))
+        tuning, held = tune._setup(args, tune.resolve(args), lambda *a: None)[4:6]
+        tv, hv = tuning.problems[0].data.model_draws, held[0].data.model_draws
+        if not robust:
+            assert tv is None and hv is None
+            continue
+        assert set(tv) == {"mass_scale", "added_mass_scale", "damping_scale", "payload"}
+        assert tv["payload"].shape == (4,) and hv["payload"].shape == (6,)
+        assert np.all((np.asarray(tv["payload"]) >= 0) & (np.asarray(tv["payload"]) <= 20))
+        assert not np.allclose(np.asarray(tv["payload"]), np.asarray(hv["payload"])[:4])
+        again = tune._setup(args, tune.resolve(args), lambda *a: None)[4]
+        np.testing.assert_array_equal(again.problems[0].data.model_draws["mass_scale"], tv["mass_scale"])

@@ -42,6 +42,7 @@ from uvms_jax import stability
 from uvms_jax.controllers import common
 from uvms_jax.rollout import simulate
 from uvms_jax.types import _pytree
+from uvms_jax.uncertainty import perturb_plant
 
 from .params import GainSpace, TuningError
 
@@ -91,9 +92,12 @@ class Objective:
 @_pytree
 class ProblemData:
     """The traced pieces of one scenario's rollouts: model, joint gains, nominal model,
-    scenario, q0 (n,), planner parameters, the seeds' disturbances (leading axis S) and the
+    scenario, q0 (n,), planner parameters, the seeds' disturbances (leading axis S), the
     sensors spec (`uvms_jax.sensors.Sensors`, shared by the seeds: its noise follows each
-    seed's Disturbance key; None: ideal sensors)."""
+    seed's Disturbance key; None: ideal sensors) and the seeds' model draws for robust
+    tuning ({name: (S,) or (S, 3)}, `uvms_jax.uncertainty.perturb`'s quantities, applied
+    to the plant only: the controller keeps the nominal model; None: every seed runs the
+    nominal plant)."""
     model: Any
     joints: Any
     nominal: Any
@@ -102,6 +106,7 @@ class ProblemData:
     planner_params: Any
     dists: Any
     sensors: Any = None
+    model_draws: Any = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -113,27 +118,31 @@ class Problem:
     data: ProblemData
 
 
-def problem_from_mission(mission, dists) -> Problem:
+def problem_from_mission(mission, dists, model_draws=None) -> Problem:
     """A Problem from a `sweeps.engine.mission.Mission`-like object (duck typed; its `sensors`,
-    when it has one) and the seeds' disturbances (a Disturbance with leading axis S)."""
+    when it has one), the seeds' disturbances (a Disturbance with leading axis S) and, for
+    robust tuning, the seeds' model draws ({name: (S, ...)}; None: the nominal plant)."""
     return Problem(name=mission.name, controller=mission.controller, planner=mission.planner,
                    data=ProblemData(model=mission.model, joints=mission.gains.joints, nominal=mission.nominal,
                                     scenario=mission.scenario, q0=mission.q0,
                                     planner_params=mission.planner_params, dists=dists,
-                                    sensors=getattr(mission, "sensors", None)))
+                                    sensors=getattr(mission, "sensors", None), model_draws=model_draws))
+
 
 
 def rollouts(space: GainSpace, prob: Problem, theta, data: ProblemData, *, smooth=True, checkpoint=0):
-    """J (S, 8) and diverged (S,) of the gains at θ over the seeds of `data.dists`."""
+    """J (S, 8) and diverged (S,) of the gains at θ over the seeds of `data.dists` (each
+    seed on its own plant draw with `data.model_draws`)."""
     vehicle = space.gains(theta)
     g = common.Combined(vehicle=vehicle, joints=data.joints)
 
-    def one(dist):
-        J, carry, _ = simulate(data.model, prob.controller, g, data.nominal, data.scenario, dist, q0=data.q0,
+    def one(dist, v):
+        model, sensors = perturb_plant(data.model, data.sensors, v)
+        J, carry, _ = simulate(model, prob.controller, g, data.nominal, data.scenario, dist, q0=data.q0,
                                planner=prob.planner, planner_params=data.planner_params, smooth=smooth,
-                               checkpoint=checkpoint, sensors=data.sensors)
+                               checkpoint=checkpoint, sensors=sensors)
         return J, carry.diverged
-    return jax.vmap(one)(data.dists)
+    return jax.vmap(one)(data.dists, data.model_draws)
 
 
 def seed_losses(J, diverged, weights, l_ref, divergence_factor):

@@ -53,3 +53,14 @@ def perturb(model, v):
         act = dataclasses.replace(act, time_constant=act.time_constant * ts,
                                   motor_time_constant=act.motor_time_constant * ts)
     return dataclasses.replace(model, vehicle=veh, arm=arm, actuators=act)
+
+
+def perturb_plant(model, sensors, v):
+    """(model, sensors) of one draw v: `perturb(model, v)`, and with sensors every noise and
+    bias σ × v["sensor_noise_scale"] when v has it (`sensors.scaled`); v None: both as given."""
+    if v is None:
+        return model, sensors
+    if sensors is not None and "sensor_noise_scale" in v:
+        from .sensors import scaled
+        sensors = scaled(sensors, v["sensor_noise_scale"])
+    return perturb(model, v), sensors

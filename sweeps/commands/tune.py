@@ -113,8 +113,10 @@ def add_parser(sub):
     t.add_argument("--pareto", type=int, default=None,
                    help="K > 1: tracking vs J8 front of K weights (default 0: off)")
     t.add_argument("--uncertainty", default=None, metavar="FILE",
-                   help="disturbance spreads TOML ([uncertainty.NAME] value = x: docs/formats.md#disturbances; "
-                        "default: the disturbance spreads of uvms montecarlo's default spec)")
+                   help="uncertainty TOML (docs/formats.md#uncertainty): its disturbance spreads, and for "
+                        "robust tuning its model quantities (mass_scale, payload, ...), one plant draw per "
+                        "tuning seed (e.g. --seeds 16 for 16 plants) and per held-out seed. Default: the "
+                        "disturbance spreads of uvms montecarlo's default spec on the nominal plant")
     plant_flags(t)
     common(t)
     return t
@@ -152,13 +154,13 @@ def _setup(args, cfg, say):
     from tuning.params import GainSpace, GainOption, TuningError
     from ..engine.batch import draws
     from ..engine.mission import build
-    from ..config.uncertainty import disturbance_spec
+    from ..config.uncertainty import robust_spec
     dtype = jnp.float64 if args.x64 else jnp.float32
     base = resolve_model(args)
     plant = {k: cfg[k] for k in ("control_dt", "substeps", "delay", "sensors")}
     missions = [build(base, s, cfg["controller"], cfg["gains"], cfg["duration"], dtype, cfg["current_model"], **plant)
                 for s in cfg["scenarios"]]
-    spec = disturbance_spec(cfg["uncertainty"], "uvms tune")
+    spec, model_unc = robust_spec(cfg["uncertainty"])
     try:
         space = GainSpace.make(missions[0].gains.vehicle, cfg["gain_options"], cfg["free"],
                                GainOption(tie=cfg["tie"]))
@@ -171,13 +173,29 @@ def _setup(args, cfg, say):
     except TuningError as e:
         raise UsageError(str(e)) from None
     certified = cfg["controller"] == "proposed"
-    problems = tuple(problem_from_mission(m, draws(m, cfg["seeds"], cfg["seed"], spec)) for m in missions)
-    holdout = tuple(problem_from_mission(m, draws(m, cfg["holdout"], cfg["seed"] + HOLDOUT_OFFSET, spec))
+    plants = lambda n, seed0: plant_draws(model_unc, n, seed0, dtype)
+    problems = tuple(problem_from_mission(m, draws(m, cfg["seeds"], cfg["seed"], spec),
+                                          plants(cfg["seeds"], cfg["seed"])) for m in missions)
+    held = cfg["seed"] + HOLDOUT_OFFSET
+    holdout = tuple(problem_from_mission(m, draws(m, cfg["holdout"], held, spec), plants(cfg["holdout"], held))
                     for m in missions)
     tuning = Tuning(space, problems, objective, certified)
+    robust = f", one plant draw per seed ({', '.join(model_unc)})" if model_unc else ""
     say(f"tuning {space.size} parameters of {cfg['controller']} on {', '.join(cfg['scenarios'])} "
-        f"({base.name}), {cfg['seeds']} seeds, {cfg['mode']} mode; compiling (or loading from the cache) ...")
+        f"({base.name}), {cfg['seeds']} seeds{robust}, {cfg['mode']} mode; compiling (or loading from the cache) ...")
     return missions, space, objective, opt, tuning, holdout, base, dtype
+
+
+def plant_draws(model_unc, n, seed0, dtype):
+    """Robust tuning: n model draws {name: (n,) or (n, 3)} of the uncertainty file's model
+    quantities (numpy's generator seeded with seed0: the tuning seeds' draws are fixed over
+    the run, the held-out seeds' are others); None without model quantities."""
+    if not model_unc:
+        return None
+    import jax.numpy as jnp
+    from ..config.uncertainty import draw_model_values
+    values = draw_model_values(model_unc, n, np.random.default_rng(seed0))
+    return {k: jnp.asarray(v, dtype) for k, v in values.items()}
 
 
 def _run(args, cfg, store) -> int:
@@ -196,7 +214,9 @@ def _run(args, cfg, store) -> int:
                                objective.eps_theta)) if certified else np.zeros(4)
     resolved = {k: v for k, v in cfg.items() if k != "gain_options"}
     resolved["gain_options"] = {k: dataclasses.asdict(v) for k, v in cfg["gain_options"].items()}
-    resolved.update(model=base.name, x64=bool(args.x64), parameters=space.labels())
+    draws0 = tuning.problems[0].data.model_draws
+    resolved.update(model=base.name, x64=bool(args.x64), parameters=space.labels(),
+                    model_uncertainty=sorted(draws0) if draws0 else [])
     store.resolved = resolved
     w = jnp.asarray(cfg["weights"], dtype)
     _, aux0 = programs.loss(missions, tuning)(jnp.asarray(theta0, dtype), data, w,

@@ -125,9 +125,22 @@ def disturbance_spec(path, command):
     """The DisturbanceSpec of an uncertainty file's disturbance quantities, for commands
     that sample disturbances only (a model quantity in the file is a UsageError); path
     None: the default spec's disturbance spreads."""
-    from uvms_jax import scenarios
     unc, _ = read_spec(path)
     model = [k for k in unc if k in MODEL_KEYS]
     if path is not None and model:
         raise UsageError(f"{path}: {command} samples disturbances only; {model[0]} is for uvms montecarlo")
+    return _disturbances(unc)
+
+
+def robust_spec(path):
+    """(DisturbanceSpec, model quantities {name: (kind, vals)}) of an uncertainty file, for
+    robust tuning (`uvms tune`: one model draw per seed); path None: the default spec's
+    disturbance spreads and no model quantities (the nominal plant)."""
+    unc, _ = read_spec(path)
+    model = {k: v for k, v in unc.items() if k in MODEL_KEYS and path is not None}
+    return _disturbances(unc), model
+
+
+def _disturbances(unc):
+    from uvms_jax import scenarios
     return scenarios.DisturbanceSpec(**{k: unc[k][1]["value"] for k in DIST_KEYS if k in unc})

@@ -45,17 +45,16 @@ def program(planner):
     if key in _PROGRAMS:
         return _PROGRAMS[key]
     import jax
-    from uvms_jax import scenarios, sensors as S
+    from uvms_jax import scenarios
     from uvms_jax.rollout import simulate
-    from uvms_jax.uncertainty import perturb
+    from uvms_jax.uncertainty import perturb_plant
     from .mission import switch_controller
     controller = switch_controller()
 
     def one(v, k, gains, scn, model, nominal, q0, planner_params, spec, sensors):
         d = scenarios.draw(scn, k, spec)
-        if sensors is not None and "sensor_noise_scale" in v:       # this sample's noise level
-            sensors = S.scaled(sensors, v["sensor_noise_scale"])
-        J, carry, _ = simulate(perturb(model, v), controller, gains, nominal, scn, d, q0=q0, planner=planner,
+        model, sensors = perturb_plant(model, sensors, v)            # this sample's plant and noise level
+        J, carry, _ = simulate(model, controller, gains, nominal, scn, d, q0=q0, planner=planner,
                                planner_params=planner_params, sensors=sensors)
         return J, carry.diverged, carry.health
     _PROGRAMS[key] = jax.jit(jax.vmap(one, in_axes=(0, 0) + (None,) * 8))
