@@ -11,7 +11,6 @@ import jax
 
 from uvms_jax.controllers import common
 from uvms_jax.rollout import simulate
-
 from uvms_jax.uncertainty import perturb_plant
 
 from .objective import Problem, ProblemData

@@ -137,7 +137,7 @@ def robust_spec(path):
     robust tuning (`uvms tune`: one model draw per seed); path None: the default spec's
     disturbance spreads and no model quantities (the nominal plant)."""
     unc, _ = read_spec(path)
-    model = {k: v for k, v in unc.items() if k in MODEL_KEYS and path is not None}
+    model = {} if path is None else {k: v for k, v in unc.items() if k in MODEL_KEYS}
     return _disturbances(unc), model
 
 
