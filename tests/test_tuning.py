@@ -446,6 +446,8 @@ def test_tuning_programs_are_shared_by_structure_only():
     (["--checkpoint", "-1"], "--checkpoint must be an integer from 0 to 8"),
     (["--starts", "0"], "--starts must be a positive integer"),
     (["--start-spread", "-1"], "--start-spread must be a positive number"),
+    (["--adjoint-clip", "0"], "--adjoint-clip must be a positive number"),
+    (["--mode", "forward", "--adjoint-clip", "1e4"], "--adjoint-clip bounds the adjoint of reverse mode"),
 ])
 def test_cli_bad_input_exits_2(capsys, tmp_path, argv, needle):
     rc, _, err = run_cli(capsys, "tune", "--duration", "0.05", "--out", str(tmp_path), *argv)

@@ -55,7 +55,9 @@ SOFTNESS = 0.01       # relative soft-min width of the margins inside the penalt
 class Objective:
     """Settings of the loss (module notes). weights (8,) of J1..J8; risk 'mean' | 'cvar'
     with cvar_alpha; stability_weight μ, margin_fraction ρ, r_max (None: 2 sqrt(ε_Θ)),
-    eps_theta ε_Θ, sharpness k of the hinge; divergence_factor D."""
+    eps_theta ε_Θ, sharpness k of the hinge; divergence_factor D. adjoint_clip: a bound on
+    the norm of each rollout's adjoint per period in reverse mode (`uvms_jax.adjoint`; it
+    changes the gradient where it acts, never the loss; None: the exact gradient)."""
     weights: tuple = DEFAULT_WEIGHTS
     risk: str = "mean"
     cvar_alpha: float = 0.25
@@ -65,6 +67,7 @@ class Objective:
     eps_theta: float = stability.DEFAULT_EPS_THETA
     sharpness: float = 20.0
     divergence_factor: float = 10.0
+    adjoint_clip: float | None = None
 
     def __post_init__(self):
         w = tuple(float(x) for x in self.weights)
@@ -83,6 +86,8 @@ class Objective:
             raise TuningError(f"margin_fraction must be in [0, 1), got {self.margin_fraction}")
         if self.r_max is not None and not (math.isfinite(self.r_max) and self.r_max > 0):
             raise TuningError(f"r_max must be a positive number, got {self.r_max}")
+        if self.adjoint_clip is not None and not (math.isfinite(self.adjoint_clip) and self.adjoint_clip > 0):
+            raise TuningError(f"adjoint_clip must be a positive number, got {self.adjoint_clip}")
 
     @property
     def r_bound(self) -> float:
@@ -130,7 +135,8 @@ def problem_from_mission(mission, dists, model_draws=None) -> Problem:
 
 
 
-def rollouts(space: GainSpace, prob: Problem, theta, data: ProblemData, *, smooth=True, checkpoint=0):
+def rollouts(space: GainSpace, prob: Problem, theta, data: ProblemData, *, smooth=True, checkpoint=0,
+             adjoint_clip=None):
     """J (S, 8) and diverged (S,) of the gains at θ over the seeds of `data.dists` (each
     seed on its own plant draw with `data.model_draws`)."""
     vehicle = space.gains(theta)
@@ -140,7 +146,7 @@ def rollouts(space: GainSpace, prob: Problem, theta, data: ProblemData, *, smoot
         model, sensors = perturb_plant(data.model, data.sensors, v)
         J, carry, _ = simulate(model, prob.controller, g, data.nominal, data.scenario, dist, q0=data.q0,
                                planner=prob.planner, planner_params=data.planner_params, smooth=smooth,
-                               checkpoint=checkpoint, sensors=sensors)
+                               checkpoint=checkpoint, sensors=sensors, adjoint_clip=adjoint_clip)
         return J, carry.diverged
     return jax.vmap(one)(data.dists, data.model_draws)
 
@@ -200,7 +206,8 @@ class Tuning:
         obj = self.objective
         total, Jm, div = 0.0, [], []
         for j, (prob, d) in enumerate(zip(self.problems, data)):
-            J, dv = rollouts(self.space, prob, theta, d, smooth=True, checkpoint=checkpoint)
+            J, dv = rollouts(self.space, prob, theta, d, smooth=True, checkpoint=checkpoint,
+                             adjoint_clip=obj.adjoint_clip)
             L = seed_losses(J, dv, weights, l_ref[j], obj.divergence_factor)
             total = total + aggregate(L, obj.risk, obj.cvar_alpha)
             ok = (~dv)[:, None]

@@ -53,6 +53,7 @@ import jax.numpy as jnp
 from . import actuators, health, kinematics, plant, scenarios, sensors
 from . import spatial as sp
 from .actuators import SMOOTH_WIDTH
+from .adjoint import clip_cotangent
 from .checkpoint import checkpointed_scan
 from .controllers.base import Controller, Measurement
 from .integrators import DEFAULT_METHOD
@@ -382,7 +383,8 @@ def simulate(model: Model, controller: Controller, gains, nominal, scn: scenario
              method: str = DEFAULT_METHOD, substeps: int | None = None, record: bool = False,
              smooth: bool = False, q0=None, state0: State | None = None, sat_width=SAT_WIDTH,
              delta=DELTA, width_max=WIDTH_MAX, bound=DIVERGE_BOUND, planner: Planner | None = None,
-             planner_params=None, checkpoint: bool | int = False, sensors: sensors.Sensors | None = None):
+             planner_params=None, checkpoint: bool | int = False, sensors: sensors.Sensors | None = None,
+             adjoint_clip: float | None = None):
     """Run `steps` (default scn.steps) control periods of the closed loop.
 
     substeps: plant steps per control period (default scn.substeps). sensors: a
@@ -394,7 +396,9 @@ def simulate(model: Model, controller: Controller, gains, nominal, scn: scenario
     the scenario's initial state. smooth=True uses saturate_smooth(sat_width) and the
     smooth metrics (delta, width_max). checkpoint: levels of nested jax.checkpoint for
     reverse mode (False/0 none, True/1 each period, L ≥ 2 nested segments: see
-    `uvms_jax.checkpoint`). Returns (J (8,), final Carry, Trajectory or None).
+    `uvms_jax.checkpoint`). adjoint_clip: in reverse mode, clip the norm of the carry's
+    cotangent to this at every period (`uvms_jax.adjoint`; None: the exact gradient).
+    Returns (J (8,), final Carry, Trajectory or None).
     """
     if substeps is not None and int(substeps) != scn.substeps:
         scn = dataclasses.replace(scn, substeps=int(substeps))
@@ -404,6 +408,9 @@ def simulate(model: Model, controller: Controller, gains, nominal, scn: scenario
                            delta=delta, width_max=width_max, bound=bound)
     carry0 = _initial_carry(lp, x0, steps)
     body = _scan_body(lp, health.tail_start(steps))
+    if adjoint_clip is not None:
+        period, clip = body, float(adjoint_clip)
+        body = lambda c, xs: period(clip_cotangent(c, clip), xs)
     xs = (jnp.arange(steps, dtype=jnp.int32), jnp.arange(steps, dtype=lp.dtype) * lp.dt)
     # keep the measurement-noise draws of each period: rerunning the random generator in the
     # backward pass costs more kernels than reading a few saved floats

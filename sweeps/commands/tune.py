@@ -79,13 +79,7 @@ def add_parser(sub):
     t.add_argument("--optimizer", default=None, help="adam (default) | sgd")
     t.add_argument("--schedule", default=None, help="cosine (default, to lr/10) | exponential | constant")
     t.add_argument("--clip", type=float, default=None, help="gradient global-norm clip (default 1)")
-    t.add_argument("--mode", default=None, help="reverse (default, checkpointed) | forward (few parameters)")
-    t.add_argument("--checkpoint", type=int, default=None, metavar="L",
-                   help="reverse-mode memory: 0 keeps every residual, 1 (default) checkpoints each control "
-                        "period (T carries), L >= 2 nests L levels of segments (about L*T^(1/L) carries, "
-                        "L forward sweeps)")
-    t.add_argument("--no-checkpoint", dest="checkpoint", action="store_const", const=0,
-                   help="the same as --checkpoint 0 (most memory)")
+    _gradient_flags(t)
     t.add_argument("--free", default=None, help="comma-separated gains to tune (default: all of the controller's)")
     t.add_argument("--tie", default=None, help="default tie of a free gain: axis (default) | block | identity")
     t.add_argument("--weights", default=None, help="J weights, e.g. J1=1,J2=1,J8=1e-5 (default J1..J6 = 1)")
@@ -120,6 +114,22 @@ def add_parser(sub):
     plant_flags(t)
     common(t)
     return t
+
+
+def _gradient_flags(t):
+    t.add_argument("--mode", default=None, help="reverse (default, checkpointed) | forward (few parameters)")
+    t.add_argument("--checkpoint", type=int, default=None, metavar="L",
+                   help="reverse-mode memory: 0 keeps every residual, 1 (default) checkpoints each control "
+                        "period (T carries), L >= 2 nests L levels of segments (about L*T^(1/L) carries, "
+                        "L forward sweeps)")
+    t.add_argument("--no-checkpoint", dest="checkpoint", action="store_const", const=0,
+                   help="the same as --checkpoint 0 (most memory)")
+    t.add_argument("--adjoint-clip", type=float, default=None, metavar="X",
+                   help="reverse mode: clip the norm of each rollout's adjoint (the cotangent of the scan "
+                        "carry) to X at every control period, so that an adjoint growing exponentially "
+                        "backward through a chattering loop stays finite instead of overflowing to NaN; "
+                        "where it acts the step follows a biased gradient (default: off, the exact gradient; "
+                        "README, 'Tuners on the clock')")
 
 
 def _multistart_flags(t):
@@ -166,10 +176,12 @@ def _setup(args, cfg, say):
                                GainOption(tie=cfg["tie"]))
         objective = Objective(weights=tuple(cfg["weights"]), risk=cfg["risk"], cvar_alpha=cfg["cvar_alpha"],
                               stability_weight=cfg["stability_weight"], margin_fraction=cfg["margin_fraction"],
-                              r_max=cfg["r_max"], eps_theta=cfg["eps_theta"])
+                              r_max=cfg["r_max"], eps_theta=cfg["eps_theta"], adjoint_clip=cfg["adjoint_clip"])
         opt = gradient.optimizer(cfg["lr"], cfg["steps"], cfg["optimizer"], cfg["schedule"], cfg["clip"])
         if cfg["mode"] not in gradient.MODES:
             raise TuningError(f"unknown gradient mode {cfg['mode']!r} (choose from {', '.join(gradient.MODES)})")
+        if cfg["adjoint_clip"] is not None and cfg["mode"] != "reverse":
+            raise TuningError("--adjoint-clip bounds the adjoint of reverse mode: drop it or use --mode reverse")
     except TuningError as e:
         raise UsageError(str(e)) from None
     certified = cfg["controller"] == "proposed"

@@ -21,6 +21,7 @@ DEFAULTS = {
     "eps_theta": 1e8, "patience": 15, "time_limit": None, "holdout": 64, "baselines": "",
     "budget_factor": 5.0, "population": 16, "pareto": 0, "uncertainty": None, "current_model": "fossen",
     "control_dt": None, "substeps": None, "delay": None, "sensors": None, "starts": 1, "start_spread": 0.5,
+    "adjoint_clip": None,
 }
 
 
@@ -62,7 +63,7 @@ def resolve(args) -> dict:
         v = cfg[k]
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
             raise UsageError(f"--{k.replace('_', '-')} must be a positive number, got {v!r}")
-    for k in ("duration", "time_limit", "r_max"):
+    for k in ("duration", "time_limit", "r_max", "adjoint_clip"):
         v = cfg[k]
         if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0)):
             raise UsageError(f"--{k.replace('_', '-')} must be a positive number, got {v!r}")
