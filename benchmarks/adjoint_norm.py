@@ -12,7 +12,8 @@ program `uvms tune` compiles does the same arithmetic in one scan). Prints one J
 object: the loss, ‖λ_k‖ (2-norm over the carry's floating leaves, `uvms_jax.adjoint`)
 every --every periods from the end, the first period whose λ is not finite (null if none)
 and the carry fields that are not finite there. With --adjoint-clip X each period's λ is
-clipped as `uvms tune --adjoint-clip X` clips it.
+clipped as `uvms tune --adjoint-clip X` clips it. The loss here is one seed's; `uvms tune`
+averages over S seeds, so each of its lanes' λ is 1/S of this one.
 
 `benchmarks/gains_lr05_step9.toml` holds the gains `uvms tune --scenario S2 --lr 0.5`
 reached after 9 steps, where the exact gradient is NaN (README, "Tuners on the clock").
@@ -64,7 +65,7 @@ def measure(a) -> dict:
                              delta=R.DELTA, width_max=R.WIDTH_MAX, bound=R.DIVERGE_BOUND)
     body = R._scan_body(lp, steps)
     if a.adjoint_clip is not None:
-        period, clip = body, float(a.adjoint_clip)
+        period, clip = body, jnp.float32(a.adjoint_clip)
         body = lambda c, x: period(clip_cotangent(c, clip), x)
     xs = (jnp.arange(steps, dtype=jnp.int32), jnp.arange(steps, dtype=jnp.float32) * lp.dt)
 

@@ -38,21 +38,23 @@ def cotangent_norm(tree):
     return m * jnp.sqrt(sum(jnp.sum(jnp.square(x / s)) for x in leaves))
 
 
-@functools.partial(jax.custom_vjp, nondiff_argnums=(1,))
-def clip_cotangent(tree, max_norm: float):
+@jax.custom_vjp
+def clip_cotangent(tree, max_norm):
     """`tree` itself; in reverse mode its cotangent λ is scaled to norm ≤ max_norm
-    (λ · min(1, max_norm / ‖λ‖), `cotangent_norm`)."""
+    (λ · min(1, max_norm / ‖λ‖), `cotangent_norm`). max_norm: a number or a 0-d array
+    (it may be traced; it gets no gradient)."""
     return tree
 
 
 def _fwd(tree, max_norm):
-    return tree, None
+    return tree, max_norm
 
 
-def _bwd(max_norm, _, ct):
+def _bwd(max_norm, ct):
     n = cotangent_norm(ct)
     scale = jnp.where(n > max_norm, max_norm / jnp.where(n > 0, n, 1.0), 1.0)
-    return (jax.tree_util.tree_map(lambda x: (x * scale).astype(x.dtype) if _is_float(x) else x, ct),)
+    clipped = jax.tree_util.tree_map(lambda x: (x * scale).astype(x.dtype) if _is_float(x) else x, ct)
+    return clipped, jnp.zeros_like(max_norm)
 
 
 clip_cotangent.defvjp(_fwd, _bwd)

@@ -409,7 +409,7 @@ def simulate(model: Model, controller: Controller, gains, nominal, scn: scenario
     carry0 = _initial_carry(lp, x0, steps)
     body = _scan_body(lp, health.tail_start(steps))
     if adjoint_clip is not None:
-        period, clip = body, float(adjoint_clip)
+        period, clip = body, jnp.asarray(adjoint_clip, lp.dtype)
         body = lambda c, xs: period(clip_cotangent(c, clip), xs)
     xs = (jnp.arange(steps, dtype=jnp.int32), jnp.arange(steps, dtype=lp.dtype) * lp.dt)
     # keep the measurement-noise draws of each period: rerunning the random generator in the
