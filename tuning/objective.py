@@ -134,7 +134,6 @@ def problem_from_mission(mission, dists, model_draws=None) -> Problem:
                                     sensors=getattr(mission, "sensors", None), model_draws=model_draws))
 
 
-
 def rollouts(space: GainSpace, prob: Problem, theta, data: ProblemData, *, smooth=True, checkpoint=0,
              adjoint_clip=None):
     """J (S, 8) and diverged (S,) of the gains at θ over the seeds of `data.dists` (each
