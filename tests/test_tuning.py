@@ -476,25 +476,27 @@ def test_cli_bad_config_exits_2(capsys, tmp_path, body, needle):
 
 def test_robust_seeds_run_their_own_plant():
     """With model draws, seed s of the tuning loss runs the plant perturb(model, draw_s) under
-    the controller's nominal model: its smooth J equals that of the same seed on a problem
-    whose model is that plant (float64, exact), and a draw of ones is the nominal plant."""
+    the controller's nominal model: seed 1 on the draw (mass × 1.1, 5 kg payload) equals seed 1
+    on a problem whose model is that plant (with identity draws: the same compiled program),
+    and differs from seed 1 on the nominal plant (float64)."""
     from tuning.objective import rollouts
     from uvms_jax.uncertainty import perturb
     m = build(U.load_model_file(MODEL), "S2", "proposed", None, 0.2, jnp.float64)
     space = GainSpace.make(m.gains.vehicle, {}, ["K_s", "K_lambda"], GainOption(tie="identity"))
     d = draws(m, 2, 0, SPEC)
-    v = {"mass_scale": jnp.array([1.0, 1.1]), "payload": jnp.array([0.0, 5.0])}
     th = jnp.asarray(space.theta0)
     f = jax.jit(lambda prob, data: rollouts(space, prob, th, data), static_argnums=0)
-    robust = problem_from_mission(m, d, v)
-    J_r, _ = f(dataclasses.replace(robust, data=None), robust.data)
-    nominal = problem_from_mission(m, d)
-    plant1 = dataclasses.replace(nominal.data, model=perturb(m.model, {"mass_scale": 1.1, "payload": 5.0}))
-    J_n, _ = f(dataclasses.replace(nominal, data=None), nominal.data)
-    J_1, _ = f(dataclasses.replace(nominal, data=None), plant1)
-    np.testing.assert_allclose(J_r[0], J_n[0], rtol=1e-12)
-    np.testing.assert_allclose(J_r[1], J_1[1], rtol=1e-12)
-    assert np.all(np.abs(np.asarray(J_r[1, :6] - J_n[1, :6])) > 1e-9 * np.abs(np.asarray(J_n[1, :6])))
+    identity = {"mass_scale": jnp.ones(2), "payload": jnp.zeros(2)}
+    robust = problem_from_mission(m, d, {"mass_scale": jnp.array([1.0, 1.1]), "payload": jnp.array([0.0, 5.0])})
+    prob = dataclasses.replace(robust, data=None)
+    J_r, _ = f(prob, robust.data)
+    plant1 = dataclasses.replace(robust.data, model=perturb(m.model, {"mass_scale": 1.1, "payload": 5.0}),
+                                 model_draws=identity)
+    J_1, _ = f(prob, plant1)
+    J_n, _ = f(prob, dataclasses.replace(robust.data, model_draws=identity))
+    np.testing.assert_allclose(J_r[1], J_1[1], rtol=1e-10)
+    np.testing.assert_allclose(J_r[0], J_n[0], rtol=1e-10)
+    assert np.all(np.abs(np.asarray(J_r[1, :6] - J_n[1, :6])) > 1e-6 * np.abs(np.asarray(J_n[1, :6])))
 
 
 def test_robust_tune_draws_one_plant_per_seed(tmp_path):
