@@ -18,7 +18,6 @@ import jax.numpy as jnp
 
 from . import spatial as sp
 from .dynamics import forward_dynamics
-from .scan_init import depends_on
 from .types import Current, Model, State
 
 METHODS = ("rk4", "rk2", "euler")
@@ -68,8 +67,8 @@ def _chained_rk(model, state, tau, h, current, t, c, b):
         k = state_derivative(model, _axpy(c_s * h, k_prev, state), tau, current_at(t + c_s * h))
         return (_axpy(b_s, k, acc), k), None
 
-    # zeros that vary (per lane, per tangent) like the state and τ: see `uvms_jax.scan_init`
-    zero = depends_on(jax.tree_util.tree_map(jnp.zeros_like, state), (state, tau))
+    # x − x = +0 (finite x), batched and differentiable like the state: see `uvms_jax.scan_init`
+    zero = jax.tree_util.tree_map(lambda x: x - x, state)
     (dx, _), _ = jax.lax.scan(stage, (zero, zero), cb, unroll=len(c) <= UNROLL_STAGES)
     out = _axpy(h, dx, state)
     return State(p=out.p, quat=sp.quat_normalize(out.quat), nu=out.nu, q=out.q, qd=out.qd)

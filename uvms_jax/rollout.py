@@ -58,7 +58,7 @@ from .checkpoint import checkpointed_scan
 from .controllers.base import Controller, Measurement
 from .integrators import DEFAULT_METHOD
 from .metrics import DELTA, WIDTH_MAX, metrics_final, metrics_init, metrics_update, pose_error
-from .scan_init import depends_on
+from .scan_init import with_tangents
 from .types import Model, State, _pytree, cast
 
 DIVERGE_BOUND = 1e3     # |p| [m], |ν| [m/s, rad/s], |q|, |q̇| beyond this count as divergence
@@ -407,10 +407,10 @@ def simulate(model: Model, controller: Controller, gains, nominal, scn: scenario
                            gains=gains, nominal=nominal, planner_params=planner_params, method=method,
                            record=record, smooth=smooth, sat_width=sat_width,
                            delta=delta, width_max=width_max, bound=bound)
-    # every leaf of the carry depends on every input from t = 0: the scan's batching and
-    # differentiation fixpoints then trace the body once (`uvms_jax.scan_init`)
-    carry0 = depends_on(_initial_carry(lp, x0, steps),
-                        (x0, lp.model, lp.gains, lp.nominal, lp.scn, lp.dist, lp.planner_params, lp.sensors))
+    # every leaf of the carry has a tangent from t = 0 when an input has one: differentiating
+    # the loop then linearizes the body once (`uvms_jax.scan_init`)
+    carry0 = with_tangents(_initial_carry(lp, x0, steps),
+                           (x0, lp.model, lp.gains, lp.nominal, lp.scn, lp.dist, lp.planner_params, lp.sensors))
     body = _scan_body(lp, health.tail_start(steps))
     if adjoint_clip is not None:
         period, clip = body, jnp.asarray(adjoint_clip, lp.dtype)
