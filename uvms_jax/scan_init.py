@@ -7,14 +7,15 @@ Under differentiation, `lax.scan` finds by a fixpoint which parts of its carry h
 non-zero tangents: it starts from the initial carry's tangents and linearizes the whole body
 again after every iteration that promotes a part. A carry that starts as constants (zeros,
 the scenario's initial state) while the body makes it depend on the gains costs one more
-linearization of the body per iteration: for the tuning gradient's 50 s S2 loop that was
-about 13 s of its 30 s trace (`benchmarks/compile_cost.py --programs grad`).
+linearization of the body per iteration: for the tuning gradient's S2 loop that was about
+10 s of its 27–33 s trace (`benchmarks/compile_cost.py --programs grad`, 10 s missions).
 `with_tangents` is an identity whose JVP gives every floating leaf the tangent ẋ + 0 · Σ u̇
 (u: the inputs; a tangent that did not depend on the input tangents would be known to be
 zero), so the fixpoint converges at its first iteration. It adds no operation to a program
-that is not differentiated, and to one that is a few at t = 0. (vmap's fixpoint over which parts
-are batched is left as it is: making a carry batched from the start costs operations in
-every batched program, about as much compile time as it saves tracing.)
+that is not differentiated, and a few at t = 0 to one that is. (vmap's fixpoint over which
+parts are batched is left as it is: an exact arithmetic zero on every leaf of the carry,
+which settles both fixpoints, added 0.5–0.8 s to the compile of one S2 or S3 mission and
+saved nothing measurable in `uvms table`'s trace.)
 """
 
 from __future__ import annotations
