@@ -176,7 +176,8 @@ class _Tee(io.TextIOBase):
 def _default_out(command: str, args):
     """The directory the command writes when --out is not given (as the commands name it)."""
     if command == "simulate":
-        return f"runs/simulate-{args.scenario}-{args.controller}"
+        from .config.controllers import out_label
+        return f"runs/simulate-{args.scenario}-{out_label(args.controller)}"
     if command == "table":
         return "runs/table"
     if command == "montecarlo":

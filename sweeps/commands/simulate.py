@@ -71,11 +71,12 @@ def run(args) -> int:
     import jax.numpy as jnp
     from uvms_jax import scenarios
     from uvms_jax.controllers import common
+    from ..config.controllers import out_label
     from ..config.gains import as_tables
     from ..engine.mission import build, run as run_mission
     from ..config.uncertainty import disturbance_spec
     from ..store import Store, check_out
-    out = check_out(args.out or f"runs/simulate-{args.scenario}-{args.controller}")
+    out = check_out(args.out or f"runs/simulate-{args.scenario}-{out_label(args.controller)}")
     dtype = jnp.float64 if args.x64 else jnp.float32
     # the disturbance spreads of --uncertainty (none: zero spreads, the paper's deterministic
     # case), drawn with seed --seed as uvms sweep draws its seed s
@@ -96,11 +97,12 @@ def run(args) -> int:
         result = metrics_of(mission, J, carry)
         write_json(out / "metrics.json", result)
         tr = jax.tree_util.tree_map(np.asarray, traj)
-        _save_trajectory(out, tr, args.controller, mission.model)
+        _save_trajectory(out, tr, mission.controller_name, mission.model)
         theta_true = np.asarray(jax.jit(jax.vmap(common.system_restoring_params, in_axes=(None, 0)))(
             mission.model, jnp.asarray(tr.q)))                 # one compiled program, not eager ops
         store.write_manifest({**model_info(args, model), "scenario": args.scenario, "controller": args.controller,
-                              "gains": as_tables({args.controller: mission.gains.vehicle,
+                              "controller_source": mission.controller_source,
+                              "gains": as_tables({mission.controller_name: mission.gains.vehicle,
                                                   "joints": mission.gains.joints}),
                               "steps": int(mission.scenario.steps), "wall_s": wall, "seed": seed,
                               "current_model": scenarios.current_model_of(mission.scenario),

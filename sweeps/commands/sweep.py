@@ -120,6 +120,7 @@ def run(args) -> int:
     from uvms_jax import health, scenarios
     from ..engine import batch
     from ..columns import SWEEP_UNITS, settle_tolerance, write_units
+    from ..config.design import check_params
     from ..config.gains import as_tables
     from ..engine.mission import build
     from ..output import model_info, plant_info, run_info
@@ -135,6 +136,7 @@ def run(args) -> int:
         model = resolve_model(args)
         mission = build(model, design.scenario, design.controller, None, args.duration, dtype, args.current_model,
                         **plant)
+        check_params(design.params, mission.spec, mission.model.n_joints, str(args.design))
         N = design.table.shape[0]
         chunk = min(args.chunk or DEFAULT_CHUNK, N)
         store.resolved = _resolved(design, model, jnp.dtype(dtype).name, seeds, float(mission.scenario.duration),
@@ -144,7 +146,7 @@ def run(args) -> int:
         if done > N:
             raise UsageError(f"{store.path / 'results.csv'}: more rows than the design has; use a new --out")
         manifest = {"design_file": str(args.design), "seeds": seeds, "chunk": chunk, **model_info(args, model),
-                    "gains": as_tables({design.controller: mission.gains.vehicle, "joints": mission.gains.joints}),
+                    "gains": as_tables({mission.controller_name: mission.gains.vehicle, "joints": mission.gains.joints}),
                     "gains_note": "the gains of every set but the swept columns",
                     "settle_tolerance": settle_tolerance(), "devices": jax.device_count(),
                     "resumed_from_row": done, **plant_info(mission), **run_info(args)}
@@ -171,11 +173,13 @@ def run(args) -> int:
                                  "total_s": time.perf_counter() - t_start},
                         figure=fig, figures=[fig] + extra, complete=True)
         store.write_manifest(manifest)
-        _print_best(args, store.path / "results.csv", design, N, seeds, progress.t_run)
+        _print_best(args, store.path / "results.csv", design, N, seeds, progress.t_run, done)
     return 0
 
 
-def _print_best(args, results, design, N, seeds, t_run):
+def _print_best(args, results, design, N, seeds, t_run, done):
+    """The best set and what this run did: a resumed run (`done` rows there before it) says
+    how many sets it added and how many of the N the file now holds."""
     if args.quiet:
         return
     best = read_results(results)
@@ -183,5 +187,9 @@ def _print_best(args, results, design, N, seeds, t_run):
         b = int(np.nanargmin(best["loss_mean"]))
         sets = ", ".join(f"{c} = {best[c][b]:.4g}" for c in design.columns)
         print(f"best loss_mean {best['loss_mean'][b]:.4g} at {sets}")
-    print(f"{N} sets x {seeds} seeds in {t_run:.1f} s (run time) -> {results}")
+    if done:
+        print(f"resumed: {N - done} new sets x {seeds} seeds in {t_run:.1f} s (run time); "
+              f"{results.name} now holds {best['loss_mean'].size} of {N} sets -> {results}")
+    else:
+        print(f"{N} sets x {seeds} seeds in {t_run:.1f} s (run time) -> {results}")
 

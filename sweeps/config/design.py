@@ -30,11 +30,11 @@ import itertools
 import math
 import re
 import tomllib
-from pathlib import Path
 
 import numpy as np
 
 from ..errors import UsageError
+from .files import read_toml
 
 METHODS = ("grid", "random", "lhs")
 SWEEP_KEYS = ("scenario", "controller", "seeds", "method", "samples", "seed", "gains", "disturbance")
@@ -102,11 +102,23 @@ def _int(v, where, lo):
     return v
 
 
-def gain_shapes(controller: str) -> dict:
-    """{canonical gain name: shape} of a vehicle controller."""
-    from .gains import controller_module
-    g = controller_module(controller).paper_gains()
-    return {f.name: np.shape(getattr(g, f.name)) for f in dataclasses.fields(g)}
+def gain_shapes(controller: str, n_joints: int = 6) -> dict:
+    """{gain name: shape} of a vehicle controller (a --controller reference: a built-in, or
+    a user's, whose spec names its gains); per-joint gains with `n_joints` entries."""
+    from .controllers import spec_of
+    spec = spec_of(controller, n_joints)
+    return {g.name: (() if g.length(n_joints) is None else (g.length(n_joints),)) for g in spec.gains}
+
+
+def check_params(params, spec, n_joints: int, where: str) -> None:
+    """Re-check the swept entries against the controller's spec on the model's n joints
+    (a per-joint gain's index range): UsageError."""
+    shapes = {g.name: g.length(n_joints) for g in spec.gains}
+    for p in params:
+        k = shapes.get(p.gain)
+        if p.index is not None and k is not None and p.index >= k:
+            raise UsageError(f"{where}: [sweep.gains.{p.column}] index {p.index} out of range for {p.gain} "
+                             f"({k} entries on this model, 0-based)")
 
 
 def _param(column, body, shapes, method, where):
@@ -193,15 +205,8 @@ def sample(params, method, samples, seed) -> np.ndarray:
 
 
 def parse(path) -> Design:
-    """A Design from a TOML file (UsageError on any bad input)."""
-    path = Path(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise UsageError(f"{path}: no such design file") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise UsageError(f"{path}: cannot read the design ({e})") from None
-    return parse_text(text, str(path))
+    """A Design from a TOML file (read by `files.read_toml`; UsageError on any bad input)."""
+    return _design(read_toml(path, "design"), str(path))
 
 
 def parse_text(text: str, where: str = "design") -> Design:
@@ -210,6 +215,10 @@ def parse_text(text: str, where: str = "design") -> Design:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise UsageError(f"{where}: malformed TOML ({e})") from None
+    return _design(data, where)
+
+
+def _design(data: dict, where: str) -> Design:
     for k in data:
         if k != "sweep":
             raise UsageError(f"{where}: unknown table [{k}] (expected [sweep])")
@@ -219,14 +228,18 @@ def parse_text(text: str, where: str = "design") -> Design:
     for k in sw:
         if k not in SWEEP_KEYS:
             raise UsageError(f"{where}: [sweep] unknown key {k!r} (expected {', '.join(SWEEP_KEYS)})")
-    from uvms_jax.controllers import NAMES as CONTROLLERS          # the one registries
     from uvms_jax.scenarios import REGISTRY as SCENARIOS
     scenario = sw.get("scenario", "S2")
     if scenario not in SCENARIOS:
         raise UsageError(f"{where}: [sweep] unknown scenario {scenario!r} (choose from {', '.join(SCENARIOS)})")
     controller = sw.get("controller", "proposed")
-    if controller not in CONTROLLERS:
-        raise UsageError(f"{where}: [sweep] unknown controller {controller!r} (choose from {', '.join(CONTROLLERS)})")
+    if not isinstance(controller, str):
+        raise UsageError(f"{where}: [sweep] controller must be a string (a name, FILE.py:ATTR or module:ATTR)")
+    try:
+        from .controllers import resolve
+        resolve(controller)
+    except UsageError as e:
+        raise UsageError(f"{where}: [sweep] {e}") from None
     method = sw.get("method", "grid")
     if method not in METHODS:
         raise UsageError(f"{where}: [sweep] unknown method {method!r} (choose from {', '.join(METHODS)})")

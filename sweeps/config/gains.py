@@ -7,22 +7,30 @@ scalar times identity. Canonical names:
     [smc]        lambda_s (6), K6 (6), K7 (6)
     [joints]     Kp_q (n), Ki_q (n), Kd_q (n)
 
-A table may give any subset of its gains; the rest keep the paper's values. Every gain
-must be finite and >= 0. Errors name the file, the table and the field (one line).
+and for a user's controller (--controller FILE.py:ATTR) a table named after it, with the
+gains of its specification. A table may give any subset of its gains; the rest keep their
+defaults (the paper's values for the built-ins). Every gain must be finite and within its
+spec's bounds (>= 0 for the built-ins). Errors name the file, the table and the field (one line).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import UsageError
+from .files import read_toml
 
 TABLES = ("proposed", "pid", "robust", "smc", "joints")
+
+
+def builtin_specs() -> dict:
+    """{table: GainSpec} of the built-in controllers and the joint PID."""
+    from uvms_jax.controllers import REGISTRY
+    return {name: c.spec for name, c in REGISTRY.items()}
 
 
 def controller_module(name: str):
@@ -36,12 +44,15 @@ def controller_module(name: str):
     return VEHICLE[name]
 
 
-def paper_gains(table: str, n_joints: int):
-    mod = controller_module(table)
-    return mod.paper_gains(n_joints) if table == "joints" else mod.paper_gains()
+def paper_gains(table: str, n_joints: int, spec=None):
+    """The defaults of a table's gains (the paper's for the built-ins; `spec` for another)."""
+    if spec is None:
+        controller_module(table)                     # UsageError on an unknown name
+        spec = builtin_specs()[table]
+    return spec.defaults(n_joints)
 
 
-def _coerce(value, length, where):
+def _coerce(value, length, where, lower=0.0, upper=math.inf):
     """A TOML value -> float vector of `length` (None: a scalar gain)."""
     if isinstance(value, bool) or not isinstance(value, (int, float, list)):
         raise UsageError(f"{where}: expected a number or a list of numbers, got {value!r}")
@@ -57,14 +68,17 @@ def _coerce(value, length, where):
         arr = np.full(length, float(value)) if length is not None else np.asarray(float(value))
     if not np.all(np.isfinite(arr)):
         raise UsageError(f"{where}: gains must be finite, got {value!r}")
-    if np.any(arr < 0):
-        raise UsageError(f"{where}: gains must be >= 0, got {value!r}")
+    if np.any(arr < lower) or np.any(arr > upper):
+        bounds = ">= 0" if (lower, upper) == (0.0, math.inf) else f"within [{lower:g}, {upper:g}] (the controller's spec)"
+        raise UsageError(f"{where}: gains must be {bounds}, got {value!r}")
     return arr
 
 
-def gains_from_table(table: str, data: dict, n_joints: int, where: str):
-    """The Gains dataclass of `table` with the fields of `data` replacing the paper's."""
-    base = paper_gains(table, n_joints)
+def gains_from_table(table: str, data: dict, n_joints: int, where: str, spec=None):
+    """The Gains of `table` (its `spec`, default the built-in's) with the fields of `data`
+    replacing the defaults."""
+    spec = spec or builtin_specs()[table]
+    base = paper_gains(table, n_joints, spec)
     fields = {f.name: getattr(base, f.name) for f in dataclasses.fields(base)}
     if not isinstance(data, dict):
         raise UsageError(f"{where}: expected a table")
@@ -73,25 +87,22 @@ def gains_from_table(table: str, data: dict, n_joints: int, where: str):
         if key not in fields:
             raise UsageError(f"{where}.{key}: unknown gain (expected {', '.join(fields)})")
         shape = np.shape(fields[key])
-        new[key] = _coerce(value, shape[0] if shape else None, f"{where}.{key}")
+        new[key] = _coerce(value, shape[0] if shape else None, f"{where}.{key}", spec[key].lower, spec[key].upper)
     import jax.numpy as jnp
     return dataclasses.replace(base, **{k: jnp.asarray(v, jnp.asarray(fields[k]).dtype) for k, v in new.items()})
 
 
-def read_gains_file(path, n_joints: int) -> dict:
-    """{table: Gains} for every table of the file (others are absent)."""
+def read_gains_file(path, n_joints: int, specs: dict | None = None) -> dict:
+    """{table: Gains} for every table of the file (others are absent); `specs` {table:
+    GainSpec} adds the tables of other controllers (a user's) to the built-ins'."""
+    specs = {**builtin_specs(), **(specs or {})}
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise UsageError(f"{path}: no such gains file") from None
-    except tomllib.TOMLDecodeError as e:
-        raise UsageError(f"{path}: malformed TOML ({e})") from None
+    data = read_toml(path, "gains")
     out = {}
     for table, body in data.items():
-        if table not in TABLES:
-            raise UsageError(f"{path}: unknown table [{table}] (expected {', '.join(TABLES)})")
-        out[table] = gains_from_table(table, body, n_joints, f"{path}: [{table}]")
+        if table not in specs:
+            raise UsageError(f"{path}: unknown table [{table}] (expected {', '.join(specs)})")
+        out[table] = gains_from_table(table, body, n_joints, f"{path}: [{table}]", specs[table])
     return out
 
 

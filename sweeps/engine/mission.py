@@ -15,7 +15,8 @@ import numpy as np
 from uvms_jax.controllers import NAMES as CONTROLLERS          # the one registry of controllers
 from uvms_jax.scenarios import REGISTRY as _SCENARIOS
 
-from ..config.gains import controller_module, paper_gains, read_gains_file
+from ..config.controllers import facts_of, instantiate, resolve
+from ..config.gains import read_gains_file
 from ..errors import UsageError
 
 SCENARIOS = tuple(_SCENARIOS)
@@ -33,8 +34,10 @@ class Mission:
     planner: Any
     planner_params: Any
     name: str
-    controller_name: str
+    controller_name: str      # the vehicle controller's name (its gains table, its label)
     sensors: Any = None       # a `uvms_jax.sensors.Sensors` spec, or None (ideal sensors)
+    controller_source: str = "built-in"   # where the controller came from (`config.controllers.Entry`)
+    spec: Any = None          # the vehicle controller's GainSpec
 
 
 def q0_for(model):
@@ -42,9 +45,26 @@ def q0_for(model):
     return np.asarray(model.arm.q0, float)
 
 
-def make_controller(name: str):
-    from uvms_jax.controllers import common, joint_pid
-    return common.combine(controller_module(name).make(), joint_pid.make())
+def make_controller(vehicle):
+    """The vehicle controller (a Controller, or a built-in's name) with the joint PID."""
+    from uvms_jax.controllers import REGISTRY, common
+    vehicle = REGISTRY[vehicle] if isinstance(vehicle, str) else vehicle
+    return common.combine(vehicle, REGISTRY["joints"])
+
+
+def check_contract(ctrl, label, model, scn, q0, nominal, gains, dtype):
+    """The controller contract (`uvms_jax.controllers.contract`) on the mission's initial
+    state and reference, by abstract evaluation (nothing compiled); UsageError in one line."""
+    import jax.numpy as jnp
+    from uvms_jax import scenarios
+    from uvms_jax.controllers import Measurement, contract
+    x0 = scenarios.initial_state(scn, q0)
+    meas = Measurement(state=x0, tau_applied=jnp.zeros(6 + model.n_joints, dtype))
+    ref = scenarios.reference(scn, jnp.asarray(0.0, dtype), q0)
+    try:
+        contract.check(ctrl, gains, nominal, meas, ref, scn.dt, model.n_joints, label=label)
+    except contract.ContractError as e:
+        raise UsageError(str(e)) from None
 
 
 def plant_settings(control_dt=None, substeps=None, delay=None, duration=None) -> dict:
@@ -92,7 +112,9 @@ def _sensors_of(sensors, n_joints, dtype, dt):
 
 def build(model, scenario: str, controller: str, gains_file=None, duration=None, dtype=None,
           current_model=None, control_dt=None, substeps=None, delay=None, sensors=None) -> Mission:
-    """A Mission from names (UsageError on unknown names or bad gains); current_model
+    """A Mission from names (UsageError on unknown names or bad gains); controller: a
+    --controller reference (a built-in name, FILE.py:ATTR, module:ATTR or an entry point:
+    `config.controllers`) or a resolved `Entry`; current_model
     "fossen" (None: the default) | "relative" (`uvms_jax.types.Current`); control_dt [s],
     substeps, delay [control periods] (`plant_settings`; None: the scenario's 0.01 s, 1, 0);
     sensors: a sensors TOML path (docs/formats.md#sensors) or a `uvms_jax.sensors.Sensors`
@@ -101,8 +123,7 @@ def build(model, scenario: str, controller: str, gains_file=None, duration=None,
     import uvms_jax as u
     from uvms_jax import ik, scenarios
     from uvms_jax.controllers import common
-    if controller not in CONTROLLERS:
-        raise UsageError(f"unknown controller {controller!r} (choose from {', '.join(CONTROLLERS)})")
+    entry = resolve(controller) if isinstance(controller, str) else controller
     if scenario not in SCENARIOS:
         raise UsageError(f"unknown scenario {scenario!r} (choose from {', '.join(SCENARIOS)})")
     dtype = dtype or jnp.zeros(()).dtype
@@ -119,10 +140,13 @@ def build(model, scenario: str, controller: str, gains_file=None, duration=None,
     if scn.dt > scn.duration:
         raise UsageError(f"--control-dt {scn.dt:g} s is longer than the mission ({scn.duration:g} s; --duration)")
     spec = _sensors_of(sensors, n, dtype, scn.dt)
-    vehicle_gains, joint_gains = paper_gains(controller, n), paper_gains("joints", n)
+    from uvms_jax.controllers import REGISTRY
+    vehicle = instantiate(entry, facts_of(model, scn.dt))
+    joints = REGISTRY["joints"]
+    vehicle_gains, joint_gains = vehicle.spec.defaults(n, dtype), joints.spec.defaults(n, dtype)
     if gains_file:
-        tables = read_gains_file(gains_file, n)
-        vehicle_gains = tables.get(controller, vehicle_gains)
+        tables = read_gains_file(gains_file, n, {entry.name: vehicle.spec})
+        vehicle_gains = tables.get(entry.name, vehicle_gains)
         joint_gains = tables.get("joints", joint_gains)
     gains = u.cast(common.Combined(vehicle=vehicle_gains, joints=joint_gains), dtype)
     q0 = jnp.asarray(q0_for(model), dtype)
@@ -130,9 +154,11 @@ def build(model, scenario: str, controller: str, gains_file=None, duration=None,
     if scn.kind == "tip":
         planner, planner_params = ik.make(), ik.IKParams.default(q0, dtype)
     nominal = u.cast(common.nominal_from_model(model), dtype)
-    return Mission(model=model, scenario=scn, controller=make_controller(controller), gains=gains,
+    check_contract(vehicle, f"--controller {entry.ref}", model, scn, q0, nominal, gains.vehicle, dtype)
+    return Mission(model=model, scenario=scn, controller=make_controller(vehicle), gains=gains,
                    nominal=nominal, q0=q0, planner=planner, planner_params=planner_params,
-                   name=scenario, controller_name=controller, sensors=spec)
+                   name=scenario, controller_name=entry.name, sensors=spec,
+                   controller_source=entry.source, spec=vehicle.spec)
 
 
 _RUNNERS: dict = {}
@@ -143,9 +169,8 @@ def switch_controller():
     """Every vehicle controller of CONTROLLERS as members of one `controllers.switch`, with
     the joint PID: the controller of programs that run several controllers (one per process)."""
     if not _SWITCH:
-        from uvms_jax.controllers import common, joint_pid, switch
-        _SWITCH["controller"] = common.combine(switch.make([controller_module(c).make() for c in CONTROLLERS]),
-                                               joint_pid.make())
+        from uvms_jax.controllers import REGISTRY, common, switch
+        _SWITCH["controller"] = common.combine(switch.make([REGISTRY[c] for c in CONTROLLERS]), REGISTRY["joints"])
     return _SWITCH["controller"]
 
 
@@ -177,7 +202,7 @@ def runner(mission: Mission, record: bool):
     number are arguments (no recompiles across values). One per (controller, planner,
     record, sensors present and their delays) in the process, so every command and test
     that runs the same structure shares its compiled programs."""
-    key = (mission.controller_name, mission.planner is not None, bool(record),
+    key = (mission.controller_name, mission.controller_source, mission.planner is not None, bool(record),
            sensor_structure(mission.sensors, mission.scenario.dt))
     if key in _RUNNERS:
         return _RUNNERS[key]

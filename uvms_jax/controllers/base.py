@@ -15,15 +15,33 @@
 
 All arrays follow the leading-component layout of `uvms_jax.spatial` (trailing axes
 are batch).
+
+A `Controller` carries, beside its two functions, its gain specification (`spec`:
+names, shapes, defaults, bounds, units, scales: `uvms_jax.controllers.spec`) and its
+`kind`, which says what `step` returns:
+
+* "vehicle": the body wrench τ_v (6,) [N, N m], FRD body axes X Y Z K M N; the commands
+  run it beside a joint controller (`common.combine`, the joint PID by default);
+* "joints": the joint torques τ_q (n,) [N m];
+* "whole": τ = [τ_v; τ_q] (6 + n,), vehicle and arm together.
+
+What a controller may know of the plant beyond `nominal` is static (`Facts`: the number of
+joints and thrusters, the allocation matrix, the control period): a factory
+`make(facts) -> Controller` receives it once, before tracing. The full protocol, with a
+worked example, is docs/controllers.md.
 """
 
 from __future__ import annotations
 
-from typing import Any, Callable, NamedTuple, Optional
+import dataclasses
+from typing import Any, Callable, Optional
 
 import jax
 
 from ..types import State, _pytree
+from .spec import GainSpec
+
+KINDS = ("vehicle", "joints", "whole")
 
 
 @_pytree
@@ -67,7 +85,28 @@ class Reference:
     qdd: jax.Array
 
 
-class Controller(NamedTuple):
-    """A controller as a pair of pure functions (optax GradientTransformation style)."""
+@dataclasses.dataclass(frozen=True)
+class Controller:
+    """A controller: two pure functions (optax GradientTransformation style), its gain
+    specification and the kind of force it returns (module notes). Hashable, static."""
     init: Callable[..., Any]
     step: Callable[..., Any]
+    spec: Optional[GainSpec] = None
+    kind: str = "vehicle"
+    name: str = ""
+    doc: str = ""
+
+    def out_size(self, n_joints: int) -> int:
+        """Length of the τ that `step` returns (6, n or 6 + n)."""
+        return {"vehicle": 6, "joints": int(n_joints), "whole": 6 + int(n_joints)}[self.kind]
+
+
+@dataclasses.dataclass(frozen=True)
+class Facts:
+    """Static facts of the plant a controller factory may use (never traced):
+    n_joints, n_thrusters (m, 0 without thrusters), allocation (6 × m nested tuples, τ_v = T f),
+    dt the control period [s]."""
+    n_joints: int
+    n_thrusters: int = 0
+    allocation: tuple = ()
+    dt: float = 0.01

@@ -225,8 +225,11 @@ class Combined:
 
 
 def combine(vehicle: Controller, joints: Controller) -> Controller:
-    """Run a vehicle controller (τ_v (6,)) and a joint controller (τ_q (n,)) side by side:
-    gains and state are `Combined(vehicle=..., joints=...)`, τ = [τ_v; τ_q] (6 + n,)."""
+    """Run a vehicle controller (kind "vehicle", τ_v (6,)) and a joint controller (τ_q (n,))
+    side by side: gains and state are `Combined(vehicle=..., joints=...)`, τ = [τ_v; τ_q]
+    (6 + n,). A vehicle controller of kind "whole" returns all of τ itself: the joint
+    controller is not run (its gains are carried, unused; its state is its initial one)."""
+    whole = vehicle.kind == "whole"
 
     def init(gains, nominal, meas, ref):
         return Combined(vehicle=vehicle.init(gains.vehicle, nominal, meas, ref),
@@ -234,7 +237,9 @@ def combine(vehicle: Controller, joints: Controller) -> Controller:
 
     def step(gains, cs, nominal, meas, ref, dt):
         tau_v, sv = vehicle.step(gains.vehicle, cs.vehicle, nominal, meas, ref, dt)
+        if whole:
+            return tau_v, Combined(vehicle=sv, joints=cs.joints)
         tau_q, sq = joints.step(gains.joints, cs.joints, nominal, meas, ref, dt)
         return jnp.concatenate([tau_v, tau_q]), Combined(vehicle=sv, joints=sq)
 
-    return Controller(init, step)
+    return Controller(init, step, kind="whole", name=f"{vehicle.name}+{joints.name}")

@@ -16,6 +16,7 @@ import jax.numpy as jnp
 from ..types import _pytree
 from . import common as c
 from .base import Controller
+from .spec import Gain, GainSpec
 
 
 @_pytree
@@ -35,10 +36,19 @@ class State:
 def paper_gains(n: int = 6, dtype=None) -> Gains:
     """Paper §4 (6 joints): K_pq = 200 diag(10 I3, I3), K_iq = I6, K_dq = 100 diag(5 I3, 2 I3).
     For n ≠ 6 the first min(n, 3) joints get the 'proximal' values, the rest the 'distal'."""
-    a = lambda x: jnp.asarray(x, dtype or jnp.zeros(()).dtype).reshape(n)
-    prox = [i < 3 for i in range(n)]
-    return Gains(Kp_q=a([2000.0 if p else 200.0 for p in prox]), Ki_q=a([1.0] * n),
-                 Kd_q=a([500.0 if p else 200.0 for p in prox]))
+    return SPEC.defaults(n, dtype)
+
+
+def _proximal(proximal: float, distal: float):
+    """A per-joint default: `proximal` on the first min(n, 3) joints, `distal` on the rest."""
+    return lambda n: [proximal if i < 3 else distal for i in range(n)]
+
+
+SPEC = GainSpec((
+    Gain("Kp_q", "joint", _proximal(2000.0, 200.0), unit="N m/rad", doc="proportional gain on q_e"),
+    Gain("Ki_q", "joint", 1.0, unit="N m/(rad s)", doc="integral gain on ∫q_e (reading: `integral`)"),
+    Gain("Kd_q", "joint", _proximal(500.0, 200.0), unit="N m s/rad", doc="derivative gain on q̇_e"),
+), cls=Gains)
 
 
 def make(integral: str = "k2dt") -> Controller:
@@ -59,4 +69,4 @@ def make(integral: str = "k2dt") -> Controller:
         tau = G.Kp_q * q_e + G.Ki_q * I + G.Kd_q * qd_e                # τ_q = K_pq q_e + K_iq ∫q_e + K_dq q̇_e
         return tau, State(integral=I)
 
-    return Controller(init, step)
+    return Controller(init, step, spec=SPEC, kind="joints", name="joints", doc="joint PID (paper eq. 22)")

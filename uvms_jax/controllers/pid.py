@@ -31,6 +31,7 @@ import jax.numpy as jnp
 from ..types import _pytree
 from . import common as c
 from .base import Controller
+from .spec import Gain, GainSpec
 
 
 @_pytree
@@ -49,11 +50,18 @@ class State:
     started: jax.Array
 
 
+# paper §4: K_1 = 2000 diag(3 I4, 5 I2), K_2 = 5000 diag(I4, 3 I2), K_3 = 200 I6
+SPEC = GainSpec((
+    Gain("K1", "axis", (6000.0,) * 4 + (10000.0,) * 2, unit="N/m, N m/rad", doc="proportional gain on e"),
+    Gain("K2", "axis", (5000.0,) * 4 + (15000.0,) * 2, unit="N/(m s), N m/(rad s)",
+         doc="integral gain on ∫e (reading: the `integral` option)"),
+    Gain("K3", "axis", (200.0,) * 6, unit="N s/m, N m s/rad", doc="derivative gain on ė"),
+), cls=Gains)
+
+
 def paper_gains(dtype=None) -> Gains:
-    """Paper §4: K_1 = 2000 diag(3 I4, 5 I2), K_2 = 5000 diag(I4, 3 I2), K_3 = 200 I6."""
-    a = lambda x: jnp.asarray(x, dtype or jnp.zeros(()).dtype)
-    return Gains(K1=a([6000.0] * 4 + [10000.0] * 2), K2=a([5000.0] * 4 + [15000.0] * 2),
-                 K3=a([200.0] * 6))
+    """Paper §4 (`SPEC`'s defaults)."""
+    return SPEC.defaults(dtype=dtype)
 
 
 def make(integral: str = "k2dt", derivative: str = "analytic") -> Controller:
@@ -80,4 +88,4 @@ def make(integral: str = "k2dt", derivative: str = "analytic") -> Controller:
         tau = G.K1 * e + G.K2 * I + G.K3 * e_dot                      # τ_v = K_1 e + K_2 ∫e + K_3 ė
         return tau, State(integral=I, e_prev=e, started=jnp.ones_like(cs.started))
 
-    return Controller(init, step)
+    return Controller(init, step, spec=SPEC, kind="vehicle", name="pid", doc="PID on the pose (paper eq. 18)")

@@ -30,6 +30,7 @@ from .. import spatial as sp
 from ..types import _pytree
 from . import common as c
 from .base import Controller
+from .spec import Gain, GainSpec
 
 
 @_pytree
@@ -66,10 +67,17 @@ PAPER_BETA = 0.0
 def paper_gains(dtype=None) -> Gains:
     """Paper §4: K_Λ = diag(I3, 10 I3), K_s = 2000 I6, K_Θ⁻¹ = 50 I4, K_d = 5 I6,
     K_w = 1e4 diag(I3, 0.5 I3); β not given (PAPER_BETA = 0)."""
-    a = lambda x: jnp.asarray(x, dtype or jnp.zeros(()).dtype)
-    return Gains(K_lambda=a([1.0, 1.0, 1.0, 10.0, 10.0, 10.0]), K_s=a([2000.0] * 6),
-                 K_theta_inv=a([50.0] * 4), beta=a(PAPER_BETA), K_d=a([5.0] * 6),
-                 K_w=a([1e4, 1e4, 1e4, 5e3, 5e3, 5e3]))
+    return SPEC.defaults(dtype=dtype)
+
+
+SPEC = GainSpec((
+    Gain("K_lambda", "axis", (1.0, 1.0, 1.0, 10.0, 10.0, 10.0), unit="1/s", doc="sliding-surface slope K_Λ"),
+    Gain("K_s", "axis", 2000.0, unit="N s/m, N m s/rad", doc="gain on the sliding variable s"),
+    Gain("K_theta_inv", 4, 50.0, unit="N/m, N", doc="adaptation gain K_Θ⁻¹ of Θ̂_g"),
+    Gain("beta", "scalar", PAPER_BETA, unit="1/s", doc="leakage (damping) β of the adaptive law; not given by the paper"),
+    Gain("K_d", "axis", 5.0, unit="m/N", doc="observer coupling K_d (enters as K_d⁻¹ s)"),
+    Gain("K_w", "axis", (1e4, 1e4, 1e4, 5e3, 5e3, 5e3), unit="kg/s", doc="observer gain K_w"),
+), cls=Gains)
 
 
 def make(derivative: str = "analytic", observer: bool = True, theta_init: str = "zero") -> Controller:
@@ -141,7 +149,8 @@ def make(derivative: str = "analytic", observer: bool = True, theta_init: str = 
                     started=jnp.ones_like(cs.started))
         return tau, new
 
-    return Controller(init, step)
+    return Controller(init, step, spec=SPEC, kind="vehicle", name="proposed",
+                      doc="adaptive law + nonlinear disturbance observer (paper eqs. 4-14)")
 
 
 def disturbance_estimate(gains, cs: State, meas):

@@ -20,6 +20,7 @@ from .. import spatial as sp
 from ..types import _pytree
 from . import common as c
 from .base import Controller
+from .spec import Gain, GainSpec
 
 
 @_pytree
@@ -37,10 +38,16 @@ class State:
     started: jax.Array
 
 
+# paper §4: K_4 = 0.1 I6, K_5 = 1000 I6
+SPEC = GainSpec((
+    Gain("K4", "axis", 0.1, unit="1/s", doc="error-to-velocity gain"),
+    Gain("K5", "axis", 1000.0, unit="N s/m, N m s/rad", doc="velocity-error gain"),
+), cls=Gains)
+
+
 def paper_gains(dtype=None) -> Gains:
-    """Paper §4: K_4 = 0.1 I6, K_5 = 1000 I6."""
-    a = lambda x: jnp.asarray(x, dtype or jnp.zeros(()).dtype)
-    return Gains(K4=a([0.1] * 6), K5=a([1000.0] * 6))
+    """Paper §4 (`SPEC`'s defaults)."""
+    return SPEC.defaults(dtype=dtype)
 
 
 def make(derivative: str = "analytic") -> Controller:
@@ -73,4 +80,4 @@ def make(derivative: str = "analytic") -> Controller:
         b = cs.b + dt * nu_t                                          # ḃ = ν̃  (explicit Euler)
         return tau, State(b=b, nu_r_prev=nu_r, started=jnp.ones_like(cs.started))
 
-    return Controller(init, step)
+    return Controller(init, step, spec=SPEC, kind="vehicle", name="robust", doc="adaptive robust controller (paper eq. 21)")

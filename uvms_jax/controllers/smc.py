@@ -17,6 +17,7 @@ from .. import spatial as sp
 from ..types import _pytree
 from . import common as c
 from .base import Controller
+from .spec import Gain, GainSpec
 
 
 @_pytree
@@ -27,10 +28,17 @@ class Gains:
     K7: jax.Array
 
 
+# paper §4: λ_s = diag(0.5 I3, 10 I3), K_6 = diag(0.5 I3, I3), K_7 = 0.01 I6
+SPEC = GainSpec((
+    Gain("lambda_s", "axis", (0.5,) * 3 + (10.0,) * 3, unit="1/s", doc="sliding-surface slope"),
+    Gain("K6", "axis", (0.5,) * 3 + (1.0,) * 3, unit="N s/m, N m s/rad (per unit M̂)", doc="linear gain on s"),
+    Gain("K7", "axis", (0.01,) * 6, unit="m/s², rad/s² (per unit M̂)", doc="switching gain on sign(s)"),
+), cls=Gains)
+
+
 def paper_gains(dtype=None) -> Gains:
-    """Paper §4: λ_s = diag(0.5 I3, 10 I3), K_6 = diag(0.5 I3, I3), K_7 = 0.01 I6."""
-    a = lambda x: jnp.asarray(x, dtype or jnp.zeros(()).dtype)
-    return Gains(lambda_s=a([0.5] * 3 + [10.0] * 3), K6=a([0.5] * 3 + [1.0] * 3), K7=a([0.01] * 6))
+    """Paper §4 (`SPEC`'s defaults)."""
+    return SPEC.defaults(dtype=dtype)
 
 
 def make(smooth: bool = False, smooth_width: float = 0.01) -> Controller:
@@ -55,4 +63,4 @@ def make(smooth: bool = False, smooth_width: float = 0.01) -> Controller:
         tau = sp.matvec(N.M_hat, u) + c.nominal_forces(N, x.nu) + g_hat  # τ_v = M̂ u + Ĉν + D̂ν + ĝ
         return tau, cs
 
-    return Controller(init, step)
+    return Controller(init, step, spec=SPEC, kind="vehicle", name="smc", doc="sliding-mode controller (paper eq. 19)")
