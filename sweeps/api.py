@@ -185,7 +185,8 @@ def _default_out(command: str, args):
     if command == "tune":
         from .commands.tune import resolve
         cfg = resolve(args)                       # UsageError: reported by the command itself
-        return f"runs/tune-{'-'.join(cfg['scenarios'])}-{cfg['controller']}"
+        from .config.controllers import out_label
+        return f"runs/tune-{'-'.join(cfg['scenarios'])}-{out_label(cfg['controller'])}"
     return None                                   # sweep: --out is required
 
 

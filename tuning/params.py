@@ -51,11 +51,23 @@ class TuningError(ValueError):
 
 @dataclasses.dataclass(frozen=True)
 class GainOption:
-    """How one gain is tuned: tie (see module notes), bounds, transform."""
+    """How one gain is tuned: tie (see module notes), bounds, transform. A bound or transform
+    left None comes from the controller's gain spec (`Gain.lower`, `upper`, and "log" for
+    scale "log", "softplus" for "linear"), else 0, inf and "log"."""
     tie: Any = "axis"
-    lower: float = 0.0
-    upper: float = math.inf
-    transform: str = "log"
+    lower: float | None = None
+    upper: float | None = None
+    transform: str | None = None
+
+
+def _filled(opt: GainOption, gain) -> GainOption:
+    """opt with its None fields from the spec's `gain` (None: 0, inf, "log")."""
+    lo = 0.0 if gain is None else float(gain.lower)
+    hi = math.inf if gain is None else float(gain.upper)
+    tr = "log" if gain is None or gain.scale == "log" else "softplus"
+    return dataclasses.replace(opt, lower=lo if opt.lower is None else opt.lower,
+                               upper=hi if opt.upper is None else opt.upper,
+                               transform=tr if opt.transform is None else opt.transform)
 
 
 def block_labels(k: int) -> list:
@@ -161,18 +173,21 @@ class GainSpace:
 
     @staticmethod
     def make(initial, options: dict | None = None, free: Sequence[str] | None = None,
-             default: GainOption | None = None) -> "GainSpace":
-        """`options` {gain name: GainOption}; `free` the gains tuned (None: all; the others
-        are tie "fixed"); `default` the option of a free gain not in `options`."""
+             default: GainOption | None = None, spec=None) -> "GainSpace":
+        """`options` {gain name: GainOption}; `free` the gains tuned (None: those the spec
+        marks tuned, or all; the others are tie "fixed"); `default` the option of a free gain
+        not in `options`; `spec` the controller's GainSpec (bounds and transforms)."""
         options = dict(options or {})
         names = tuple(f.name for f in dataclasses.fields(initial))
+        if free is None and spec is not None:
+            free = [g.name for g in spec.gains if g.tuned]
         for n in list(options) + list(free or []):
             if n not in names:
                 raise TuningError(f"unknown gain {n!r} (the controller's gains are {', '.join(names)})")
         default = default or GainOption()
         groups = []
         for n in names:
-            opt = options.get(n, default)
+            opt = _filled(options.get(n, default), spec[n] if spec is not None and n in spec else None)
             if free is not None and n not in free:
                 opt = dataclasses.replace(opt, tie="fixed")
             _check_option(n, opt)

@@ -24,7 +24,6 @@ Flags given on the command line win over the file.
 from __future__ import annotations
 
 import argparse
-import csv
 import dataclasses
 import time
 
@@ -34,7 +33,7 @@ from ..config.models import resolve_model
 from ..errors import UsageError
 from ..config.tune import DEFAULTS, resolve  # noqa: F401  (DEFAULTS: the [tune] keys)
 from .flags import common, current_model_flag, plant_flags
-from ..columns import J_NAMES, MARGINS
+from ..columns import J_NAMES, MARGINS, param_columns
 from ..output import write_json
 
 HOLDOUT_OFFSET = 1_000_000       # held-out seeds: seed + HOLDOUT_OFFSET + i (never used in tuning)
@@ -153,7 +152,8 @@ STOPS = {"steps": "reached --steps", "patience": "no improvement in --patience s
 def run(args) -> int:
     cfg = resolve(args)
     from ..store import Store, check_out
-    out = check_out(args.out or f"runs/tune-{'-'.join(cfg['scenarios'])}-{cfg['controller']}")
+    from ..config.controllers import out_label
+    out = check_out(args.out or f"runs/tune-{'-'.join(cfg['scenarios'])}-{out_label(cfg['controller'])}")
     with Store.open(out, "tune") as store:
         return _run(args, cfg, store)
 
@@ -175,7 +175,7 @@ def _setup(args, cfg, say):
     spec, model_unc = robust_spec(cfg["uncertainty"])
     try:
         space = GainSpace.make(missions[0].gains.vehicle, cfg["gain_options"], cfg["free"],
-                               GainOption(tie=cfg["tie"]))
+                               GainOption(tie=cfg["tie"]), spec=missions[0].spec)
         objective = Objective(weights=tuple(cfg["weights"]), risk=cfg["risk"], cvar_alpha=cfg["cvar_alpha"],
                               stability_weight=cfg["stability_weight"], margin_fraction=cfg["margin_fraction"],
                               r_max=cfg["r_max"], eps_theta=cfg["eps_theta"], adjoint_clip=cfg["adjoint_clip"])
@@ -229,7 +229,7 @@ def _run(args, cfg, store) -> int:
     resolved = {k: v for k, v in cfg.items() if k != "gain_options"}
     resolved["gain_options"] = {k: dataclasses.asdict(v) for k, v in cfg["gain_options"].items()}
     draws0 = tuning.problems[0].data.model_draws
-    resolved.update(model=base.name, x64=bool(args.x64), parameters=space.labels(),
+    resolved.update(model=base.name, x64=bool(args.x64), parameters=param_columns(space.labels()),
                     model_uncertainty=sorted(draws0) if draws0 else [])
     store.resolved = resolved
     w = jnp.asarray(cfg["weights"], dtype)
@@ -252,7 +252,7 @@ def _run(args, cfg, store) -> int:
     state_path = out / "checkpoint.npz"
     best_theta = _best_from(state_path) if state_path.exists() else theta0     # best loss seen, not the last
     tuned = space.gains(jnp.asarray(best_theta, dtype))
-    _write_gains(out / "gains.toml", cfg["controller"], tuned, missions[0].gains.joints, write_gains_file)
+    _write_gains(out / "gains.toml", missions[0].controller_name, tuned, missions[0].gains.joints, write_gains_file)
     from .tune_report import final_report, plot_history
     plot_history(out, history, certified)
     report = final_report(cfg, tuning, missions, holdout, missions[0].gains.vehicle, tuned, objective, out, say,
@@ -284,10 +284,10 @@ def _loop(store, cfg, missions, tuning, opt, data, theta0, l_ref, m0, dtype, say
     store.write_manifest(manifest)
     space, K = tuning.space, cfg["starts"]
     header = (["step", "loss", "tracking", "penalty"] + J_NAMES + MARGINS
-              + ["diverged", "grad_norm", "skipped", "time_s", "rollouts"] + space.labels())
+              + ["diverged", "grad_norm", "skipped", "time_s", "rollouts"] + param_columns(space.labels()))
     tables = {"history.csv": header}
     if K > 1:
-        tables["starts.csv"] = STARTS_HEADER + space.labels()
+        tables["starts.csv"] = STARTS_HEADER + param_columns(space.labels())
     for name, cols in tables.items():
         if not resume:
             (store.path / name).unlink(missing_ok=True)
@@ -356,11 +356,10 @@ def _write_gains(path, controller, vehicle, joints, writer):
 
 
 def _read_history(path):
-    if not path.exists():
-        return []
-    with open(path, newline="") as f:
-        return [{k: (float(v) if v not in ("true", "false") else v == "true") for k, v in r.items()}
-                for r in csv.DictReader(f)]
+    """The rows of history.csv kept on resume, as numbers and flags."""
+    from ..store import read_csv
+    return [{k: (float(v) if v not in ("true", "false") else v == "true") for k, v in r.items()}
+            for r in read_csv(path)]
 
 
 def _resume(store, state_path) -> bool:

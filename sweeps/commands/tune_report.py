@@ -116,9 +116,9 @@ def run_baselines(cfg, missions, tuning, holdout, data, w, l_ref, m0, history, p
     wall time) and a summary per method: final best loss, rollouts, wall time, the held-out
     loss of its best gains (exact metrics, the report's seeds) and the rollouts and seconds
     the gradient run needed to reach its final best loss."""
-    import csv
     import jax.numpy as jnp
     from ..engine import tuning_programs
+    from ..store import write_csv
     grad_best = best_so_far(history)
     grad_x = [(h["step"] + 1) * per_eval for h in history]
     grad_t = np.cumsum([h["time_s"] for h in history])         # from the first step, its compilation included
@@ -150,10 +150,7 @@ def run_baselines(cfg, missions, tuning, holdout, data, w, l_ref, m0, history, p
         summary[method]["holdout_loss"], summary[method]["holdout_diverged"] = h
     summary["gradient"] = {"final_best_loss": float(grad_best[-1]) if len(grad_best) else math.nan,
                            "rollouts": len(history) * per_eval, "wall_s": float(grad_t[-1]) if len(grad_t) else 0.0}
-    with open(out / "baselines.csv", "w", newline="") as f:
-        wr = csv.writer(f)
-        wr.writerow(["method", "generation", "rollouts", "best_loss", "time_s"])
-        wr.writerows(rows)
+    write_csv(out / "baselines.csv", ["method", "generation", "rollouts", "best_loss", "time_s"], rows)
     baselines_figure(out, curves)
     return summary
 
@@ -186,11 +183,11 @@ def pareto(cfg, tuning, opt, data, missions, holdout, l_ref, J0, m0, out, args, 
     J8_0 at the start), λ = (k + ½) / K ascending, each warm-started from the last, all in
     one compiled step program (weights are arguments). Held-out tracking and J8 of every
     point, the starting and the paper's gains -> pareto.csv, pareto.png."""
-    import csv
     import jax.numpy as jnp
     from tuning import gradient
     from ..config.gains import paper_gains
     from ..engine import tuning_programs
+    from ..store import write_csv
     from ..output import plant_info, write_manifest
     K = cfg["pareto"]
     w_track = np.asarray(cfg["weights"], np.float64).copy()
@@ -219,7 +216,7 @@ def pareto(cfg, tuning, opt, data, missions, holdout, l_ref, J0, m0, out, args, 
         say(f"  pareto λ = {lam:.3f}: loss {best['best_loss']:.4g} after {best['step'] + 1} steps")
     space = tuning.space
     sets = [missions[0].gains.vehicle] + [space.gains(jnp.asarray(th, dtype)) for _, th in points]
-    paper = paper_gains(cfg["controller"], missions[0].model.n_joints)
+    paper = paper_gains(missions[0].controller_name, missions[0].model.n_joints, missions[0].spec)
     import uvms_jax as u
     sets.append(u.cast(paper, dtype))
     res = holdout_eval(missions, holdout, sets)
@@ -233,10 +230,7 @@ def pareto(cfg, tuning, opt, data, missions, holdout, l_ref, J0, m0, out, args, 
             T, E, ndiv = T + s["loss"], E + s["J8"], ndiv + s["diverged"]
         rows.append({"point": lab, "lambda": points[i - 1][0] if 0 < i <= K else None, "tracking": T, "J8": E,
                      "diverged": ndiv})
-    with open(out / "pareto.csv", "w", newline="") as f:
-        wr = csv.DictWriter(f, fieldnames=list(rows[0]))
-        wr.writeheader()
-        wr.writerows(rows)
+    write_csv(out / "pareto.csv", list(rows[0]), [list(r.values()) for r in rows])
     pareto_figure(out, rows, K, bool(cfg["gains"]))
     write_json(out / "pareto.json", {"points": rows, "wall_s": time.perf_counter() - t0})
     write_manifest(out, args, {"resolved": resolved, **plant_info(missions[0]), "complete": True})

@@ -4,13 +4,14 @@
 from __future__ import annotations
 
 import math
-import tomllib
-from pathlib import Path
 
 from uvms_jax.types import CURRENT_MODELS
 
 from ..columns import J_NAMES
 from ..errors import UsageError
+from .files import read_toml
+from .sensors import read_tables
+from .uncertainty import read_spec
 
 # flags that a [tune] table may set, with their defaults (None: required elsewhere / computed)
 DEFAULTS = {
@@ -29,12 +30,7 @@ def resolve(args) -> dict:
     """The run's settings: defaults < [tune] of --config < flags; validated (UsageError)."""
     cfg, gain_opts = dict(DEFAULTS), {}
     if args.config:
-        try:
-            data = tomllib.loads(Path(args.config).read_text())
-        except FileNotFoundError:
-            raise UsageError(f"{args.config}: no such config file") from None
-        except tomllib.TOMLDecodeError as e:
-            raise UsageError(f"{args.config}: malformed TOML ({e})") from None
+        data = read_toml(args.config, "tune")
         tune = data.get("tune", {})
         if set(data) - {"tune"} or not isinstance(tune, dict):
             raise UsageError(f"{args.config}: expected one [tune] table")
@@ -69,11 +65,11 @@ def resolve(args) -> dict:
             raise UsageError(f"--{k.replace('_', '-')} must be a positive number, got {v!r}")
     from ..engine.mission import plant_settings
     plant_settings(cfg["control_dt"], cfg["substeps"], cfg["delay"], cfg["duration"])
-    if cfg["sensors"] is not None:
-        if not isinstance(cfg["sensors"], str):
-            raise UsageError(f"--sensors must be a file path, got {cfg['sensors']!r}")
-        from .sensors import read_tables
-        read_tables(cfg["sensors"])                  # a missing or malformed file fails here
+    for k, read in (("sensors", read_tables), ("uncertainty", read_spec)):
+        if cfg[k] is not None:                       # a missing or malformed file fails here, before any work
+            if not isinstance(cfg[k], str):
+                raise UsageError(f"--{k} must be a file path, got {cfg[k]!r}")
+            read(cfg[k])
     if cfg["current_model"] not in CURRENT_MODELS:
         raise UsageError(f"--current-model must be one of {', '.join(CURRENT_MODELS)}, got {cfg['current_model']!r}")
     cfg["weights"] = parse_weights(cfg["weights"])
@@ -121,6 +117,6 @@ def gain_options(raw: dict, where) -> dict:
         bad = set(t) - {"tie", "min", "max", "transform"}
         if bad:
             raise UsageError(f"{where}: [tune.gains.{name}].{sorted(bad)[0]}: unknown key (tie, min, max, transform)")
-        out[name] = GainOption(tie=t.get("tie", "axis"), lower=t.get("min", 0.0), upper=t.get("max", math.inf),
-                               transform=t.get("transform", "log"))
+        out[name] = GainOption(tie=t.get("tie", "axis"), lower=t.get("min"), upper=t.get("max"),
+                               transform=t.get("transform"))       # None: from the controller's spec
     return out
