@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import re
-import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -56,18 +55,11 @@ def example(anchor: str) -> tuple:
 
 # --- the parsers, one per format -------------------------------------------------------
 
-MODEL_KEYS = {
-    "model": {"name", "base", "rho", "gravity", "coulomb_width"},
-    "vehicle": {"mass", "com", "inertia_com", "inertia_origin", "weight", "buoyancy", "volume", "cob",
-                "added_mass", "added_mass_point", "damping_linear", "damping_quadratic", "damping_point",
-                "tau_max", "thrusters", "actuator_time_constant"},
-    "thrusters": {"positions", "directions", "f_min", "f_max", "time_constant", "deadband"},
-    "arm": {"kinematics", "base_xyz", "base_rpy", "tool_xyz", "tool_rpy", "tool_R", "link", "motor_time_constant"},
-    "link": {"a", "alpha", "d", "theta_offset", "origin_xyz", "origin_rpy", "origin_R", "axis", "mass", "com",
-             "inertia", "volume", "cob", "added_mass", "added_mass_linear", "added_mass_angular", "drag_linear",
-             "drag_quadratic", "drag_quadratic_norm", "drag_point", "friction_viscous", "friction_coulomb",
-             "tau_max", "q0"},
-}
+def _model_keys() -> dict:
+    """{table: keys} of a model file, as the loader checks them."""
+    from uvms_jax import io
+    return {"model": set(io.MODEL_KEYS), "vehicle": set(io.VEHICLE_KEYS), "thrusters": set(io.THRUSTER_KEYS),
+            "arm": set(io.ARM_KEYS), "link": set(io.LINK_KEYS).union(*io.JOINT_KEYS.values())}
 
 
 def _write(tmp_path, text, name="example.toml") -> Path:
@@ -77,15 +69,8 @@ def _write(tmp_path, text, name="example.toml") -> Path:
 
 
 def parse_model(text, tmp_path):
-    """build_model ignores unknown keys inside its tables: check them here (a typo in the doc)."""
+    """The loader refuses unknown keys (a typo in the doc) itself."""
     from uvms_jax import load_model_file
-    spec = tomllib.loads(text)
-    v = spec.get("vehicle", {})
-    for table, keys in (("model", spec.get("model", {})), ("vehicle", v), ("thrusters", v.get("thrusters", {})),
-                        ("arm", spec.get("arm", {}))):
-        assert set(keys) <= MODEL_KEYS[table], (table, set(keys) - MODEL_KEYS[table])
-    for link in spec.get("arm", {}).get("link", []):
-        assert set(link) <= MODEL_KEYS["link"], set(link) - MODEL_KEYS["link"]
     return load_model_file(_write(tmp_path, text))
 
 
@@ -208,7 +193,7 @@ def _named(anchor):
 
 
 def test_model_section_names_every_key():
-    missing = set().union(*MODEL_KEYS.values()) - {"thrusters", "link"} - _named("model")
+    missing = set().union(*_model_keys().values()) - {"thrusters", "link"} - _named("model")
     assert not missing, missing
 
 

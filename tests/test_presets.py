@@ -1,6 +1,6 @@
-"""Sanity values of the three shipped presets against shared/reference/presets.md §4-§5.
+"""Sanity values of the three shipped presets against docs/models.md §2-§5.
 
-Reference numbers come from presets.md (a numpy re-implementation of Simurv's recursion
+Reference numbers come from docs/models.md (a numpy re-implementation of Simurv's recursion
 for Phoenix and Romeo, hand-derived values for BlueROV2 + Alpha 5). Tolerances:
 
 * restoring vector tau_n = g(q) at rest: independent of the added-mass form, so it must
@@ -8,7 +8,7 @@ for Phoenix and Romeo, hand-derived values for BlueROV2 + Alpha 5). Tolerances:
 * joint diagonal of M: the joint rows see the link inertias and link added mass only,
   identical in our Kirchhoff form and Simurv's; printed to 6 digits -> rtol 1e-4;
 * vehicle diagonal of M: Phoenix's M_RB + M_A differs from Simurv's constant M_v by up to
-  0.07 % (presets.md §2.1) -> rtol 1e-3; Romeo's M_v is reproduced exactly -> rtol 1e-5;
+  0.07 % (docs/models.md §2.1) -> rtol 1e-3; Romeo's M_v is reproduced exactly -> rtol 1e-5;
 * full-matrix tables are printed to 4 significant digits -> rtol 1e-3 plus an atol of
   half a unit in the 4th digit of the largest entry in that block.
 """
@@ -82,7 +82,7 @@ def test_mass_matrix_spd_at_q0(models, name):
 def test_q0_within_joint_limits(name):
     links = io.preset_spec(name)["arm"]["link"]
     for l in links:
-        assert l["q_min"] <= l["q0"] <= l["q_max"]
+        assert l["notes"]["q_min"] <= l["q0"] <= l["notes"]["q_max"]
 
 
 # --- Phoenix + Smart 3S -------------------------------------------------------------
@@ -98,7 +98,7 @@ PHX_DIAG = {
              255.896, 252.172, 89.7674, 18.1785, 9.32168, 3.4],
     "q45": [6466.30, 10013.79, 23695.54, 5479.94, 50674.72, 20976.20,
             286.195, 299.959, 89.7674, 18.1785, 9.32168, 3.4]}
-# presets.md §5.1: joint block of the full M at q_nominal
+# derived as docs/models.md §5.1 (4 significant digits): joint block of the full M at q_nominal
 PHX_MQQ = [[255.9, 0.1878, -1.962, -12.85, 0.1375, -2.404],
            [0.1878, 252.2, 99.07, 3.324, 8.272, 0],
            [-1.962, 99.07, 89.77, 3.324, 8.272, 0],
@@ -150,7 +150,7 @@ ROM_DIAG = {
     "zero": [743.969, 943.969, 1032.120, 144.935, 144.935, 93.0565,
              0.0564600, 10.0325, 0.0336600, 2.05869, 0.0165600, 0.0969720, 0.0027]}
 ROM_EE = {"theta0": [0.52407, 0, 1.55162], "qnom": [0.70711, 0, 1.42011], "zero": [0, 0, 1.713]}
-# presets.md §5.1: full M of Romeo + MARIS at theta0 (4 significant digits)
+# derived as docs/models.md §5.1: full M of Romeo + MARIS at theta0 (4 significant digits)
 ROM_M = np.array([
     [741.3, 0, -3.937, 0, 40.37, 0, 0, 11.95, 0, 4.149, 0, 0.4433, 0],
     [0, 944.0, 0, -42.00, 0, 8.598, 8.598, 0, -0.9283, 0, -0.1188, 0, 0],
@@ -208,7 +208,7 @@ def test_romeo_q0_is_dh_theta_column():
 # --- BlueROV2 Heavy + Alpha 5 ---------------------------------------------------------
 
 BLUE = "bluerov2_heavy_alpha5"
-# presets.md §4.2, T (6x8)
+# docs/models.md §4.2, T (6x8)
 BLUE_T = [[0.70711, 0.70711, -0.70711, -0.70711, 0, 0, 0, 0],
           [-0.70711, 0.70711, -0.70711, 0.70711, 0, 0, 0, 0],
           [0, 0, 0, 0, -1, 1, 1, -1],

@@ -45,11 +45,25 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
-from .model_table import ModelError, _check_inertia, _check_spd, _Table   # ModelError: re-exported
+from .model_table import NOTES, ModelError, _check_inertia, _check_spd, _Table, unknown_key  # ModelError: re-exported
 from .types import Actuators, Arm, Model, Vehicle
 
 PRESETS = ("phoenix_smart3s", "romeo_maris", "bluerov2_heavy_alpha5")
 DEFAULT_PRESET = "phoenix_smart3s"
+
+# the keys of each table of a model file (any other is an error; `notes` is allowed in all)
+TABLES = ("model", "vehicle", "arm")
+MODEL_KEYS = ("name", "base", "rho", "gravity", "coulomb_width")
+VEHICLE_KEYS = ("mass", "com", "inertia_com", "inertia_origin", "weight", "buoyancy", "volume", "cob",
+                "added_mass", "added_mass_point", "damping_linear", "damping_quadratic", "damping_point",
+                "tau_max", "actuator_time_constant", "thrusters")
+THRUSTER_KEYS = ("positions", "directions", "f_min", "f_max", "time_constant", "deadband")
+ARM_KEYS = ("kinematics", "base_xyz", "base_rpy", "tool_xyz", "tool_rpy", "tool_R", "motor_time_constant", "link")
+JOINT_KEYS = {"dh": ("a", "alpha", "d", "theta_offset"), "urdf": ("origin_xyz", "origin_rpy", "origin_R", "axis")}
+LINK_KEYS = ("mass", "com", "inertia", "volume", "cob", "added_mass", "added_mass_linear", "added_mass_angular",
+             "drag_linear", "drag_quadratic", "drag_quadratic_norm", "drag_point", "friction_viscous",
+             "friction_coulomb", "tau_max", "q0")
+_URDF_TOOL = ("tool_xyz", "tool_rpy", "tool_R")      # a dh arm's tool is its last DH frame
 
 
 def _leaf(x):
@@ -166,16 +180,16 @@ def build_model(spec: dict, source: str = "model") -> Model:
     spec = _with_base(spec, source)
     top = _Table(spec, source)
     for key in spec:
-        if key not in ("model", "vehicle", "arm", "notes"):
-            raise ModelError(f"{source}: unknown table [{key}] (expected model, vehicle, arm, notes)")
-    m = _Table(spec.get("model", {}), f"{source}: [model]")
+        if key not in TABLES + (NOTES,):
+            raise unknown_key(source, key, TABLES, table=True)
+    m = _Table(spec.get("model", {}), f"{source}: [model]", MODEL_KEYS)
     rho = m.number("rho", 1000.0, positive=True)
     gravity = m.number("gravity", 9.81, nonneg=True)
     coulomb_width = m.number("coulomb_width", 0.01, positive=True)
     name = str(spec.get("model", {}).get("name", Path(source).stem))
     if not top.has("vehicle"):
         raise ModelError(f"{source}: missing table [vehicle]")
-    vt = _Table(spec["vehicle"], f"{source}: [vehicle]")
+    vt = _Table(spec["vehicle"], f"{source}: [vehicle]", VEHICLE_KEYS)
     vehicle, tau_v = _build_vehicle(vt, rho, gravity)
     allocation, f_min, f_max, deadband, time_constant = _build_thrusters(vt)
     arm, tau_q, motor_tc = _build_arm(spec.get("arm", {}), source)
@@ -245,7 +259,7 @@ def _build_thrusters(t: _Table):
     if t.has("actuator_time_constant"):
         t._fail("actuator_time_constant", "this model has thrusters: give their lag as "
                 "[vehicle.thrusters] time_constant (one per thruster)")
-    th = _Table(t.data["thrusters"], f"{t.where}.thrusters")
+    th = _Table(t.data["thrusters"], f"{t.where}.thrusters", THRUSTER_KEYS)
     pos = th.array("positions", [(len(th.data.get("positions", [])), 3)])
     m_thr = pos.shape[0]
     if m_thr == 0:
@@ -339,10 +353,16 @@ def _link_rows(L: _Table, R_li):
 def _build_arm(arm_spec, source):
     """The `Arm` of an [arm] table (links base to tip, every joint about +z of its canonical
     link frame), the joint torque limits tau_max (n,) and the motor time constants (n,)."""
-    t = _Table(arm_spec, f"{source}: [arm]")
+    where = f"{source}: [arm]"
+    if not isinstance(arm_spec, dict):
+        raise ModelError(f"{where}: expected a table")
     kin = arm_spec.get("kinematics", "dh")
-    if kin not in ("dh", "urdf"):
-        raise ModelError(f"{t.where}.kinematics: unknown kinematics {kin!r} (expected 'dh' or 'urdf')")
+    if kin not in JOINT_KEYS:
+        raise ModelError(f"{where}.kinematics: unknown kinematics {kin!r} (expected 'dh' or 'urdf')")
+    other = "urdf" if kin == "dh" else "dh"
+    t = _Table(arm_spec, where, ARM_KEYS,
+               {k: "only with kinematics = \"urdf\" (a dh arm's tool is its last DH frame)" for k in _URDF_TOOL}
+               if kin == "dh" else None)
     links = arm_spec.get("link", [])
     if not isinstance(links, list):
         raise ModelError(f"{t.where}.link: expected an array of tables [[arm.link]]")
@@ -353,7 +373,8 @@ def _build_arm(arm_spec, source):
     prev = (base_R, base_p)                  # fixed part before the next joint's rotation (dh)
     R_prev_a = np.eye(3)
     for i, spec in enumerate(links):
-        L = _Table(spec, f"{t.where}.link[{i}]")
+        L = _Table(spec, f"{t.where}.link[{i}]", JOINT_KEYS[kin] + LINK_KEYS,
+                   {k: f"a key of kinematics = \"{other}\" links (this arm is {kin!r})" for k in JOINT_KEYS[other]})
         if kin == "dh":
             jR, jp, axis, R_li, prev = _dh_joint(L, *prev)
         else:
@@ -383,13 +404,36 @@ def q0_of(spec: dict):
 
 # --- loading --------------------------------------------------------------------
 
-def read_toml(path) -> dict:
+def read_text(path, what="a model file") -> str:
+    """The text of an input file (`what` it should be, for the messages); a ModelError of one
+    line for a path that is missing, a directory or another non-file, unreadable, binary (not
+    UTF-8 text) or empty."""
     path = Path(path)
+    if path.is_dir():
+        raise ModelError(f"{path}: is a directory, not {what}")
+    if path.exists() and not path.is_file():
+        raise ModelError(f"{path}: is not a regular file, not {what}")
     try:
-        with open(path, "rb") as f:
-            return tomllib.load(f)
-    except FileNotFoundError:
+        raw = path.read_bytes()
+    except (FileNotFoundError, NotADirectoryError):
         raise ModelError(f"{path}: no such file") from None
+    except OSError as e:
+        raise ModelError(f"{path}: cannot be read ({e.strerror or type(e).__name__})") from None
+    try:
+        if b"\0" in raw:
+            raise UnicodeError
+        text = raw.decode("utf-8")
+    except UnicodeError:
+        raise ModelError(f"{path}: is a binary file, not {what}") from None
+    if not text.strip():
+        raise ModelError(f"{path}: is empty, not {what}")
+    return text
+
+
+def read_toml(path, what="a model file") -> dict:
+    """The parsed TOML of an input file (`read_text`; ModelError on malformed TOML)."""
+    try:
+        return tomllib.loads(read_text(path, what))
     except tomllib.TOMLDecodeError as e:
         raise ModelError(f"{path}: malformed TOML ({e})") from None
 

@@ -1,28 +1,63 @@
 """Typed, checked access to the tables of a model file, for `uvms_jax.io` and `uvms_jax.urdf`.
 
 `_Table` reads numbers and arrays of one TOML table and raises a `ModelError` whose one
-line names the file, the table and the field; `_check_inertia` and `_check_spd` are the
-physical checks of inertia tensors and of added-mass / damping matrices. `ModelError` is
+line names the file, the table and the field; given the table's keys it refuses any other
+(`unknown_key`: the closest valid key named; a `notes` entry, free text, is allowed in every
+table). `_check_inertia` and `_check_spd` are the physical checks of inertia tensors and of
+added-mass / damping matrices. `ModelError` is
 re-exported by `uvms_jax.io` (and `uvms_jax`), where users import it from.
 """
 
 from __future__ import annotations
 
+import difflib
 import math
 
 import numpy as np
+
+NOTES = "notes"          # free text (a string or a table), allowed in every table of a model file
 
 
 class ModelError(ValueError):
     """A model file or preset that cannot be turned into a physical model."""
 
 
-class _Table:
-    """Typed access to one TOML table, with errors that name the field."""
+def closest(key, allowed, show=str) -> str:
+    """'did you mean X?' with the valid name closest to `key`, or the list of valid names."""
+    close = difflib.get_close_matches(key, allowed, n=1)
+    return f"did you mean {show(close[0])}?" if close else f"expected one of {', '.join(map(show, allowed))}"
 
-    def __init__(self, data, where):
+
+def unknown_key(where, key, allowed, why="unknown key", table=False) -> ModelError:
+    """The error for `key` (a table's key, or with table=True a top-level table), not one of
+    `allowed`, in `where`: the closest valid one named."""
+    show = (lambda k: f"[{k}]") if table else str
+    text = f"{where}: unknown table [{key}]" if table else f"{where}.{key}: {why}"
+    return ModelError(f"{text} ({closest(key, allowed, show)}; free text goes in {show(NOTES)})")
+
+
+def check_keys(data: dict, where, allowed, misplaced=None):
+    """Every key of `data` is in `allowed` or is `notes` (a string or a table); `misplaced`:
+    {key: why} for keys that are valid elsewhere (said instead of the closest key)."""
+    for key in data:
+        if key == NOTES:
+            if not isinstance(data[key], (str, dict)):
+                raise ModelError(f"{where}.{NOTES}: expected a string or a table of free text")
+        elif key in (misplaced or {}):
+            raise ModelError(f"{where}.{key}: {misplaced[key]}")
+        elif key not in allowed:
+            raise unknown_key(where, key, allowed)
+
+
+class _Table:
+    """Typed access to one TOML table, with errors that name the field; `keys`: the table's
+    valid keys (any other is an error, `check_keys`)."""
+
+    def __init__(self, data, where, keys=None, misplaced=None):
         if not isinstance(data, dict):
             raise ModelError(f"{where}: expected a table")
+        if keys is not None:
+            check_keys(data, where, keys, misplaced)
         self.data, self.where = data, where
 
     def has(self, key):

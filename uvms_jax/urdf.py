@@ -35,7 +35,9 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
-from .io import ModelError, _check_inertia, _merge_bodies, _rpy, build_model, read_toml, shift_spatial
+from .io import (JOINT_KEYS, LINK_KEYS, THRUSTER_KEYS, VEHICLE_KEYS, ModelError, _check_inertia, _merge_bodies, _rpy,
+                 build_model, read_text, read_toml, shift_spatial)
+from .model_table import NOTES, check_keys, closest, unknown_key
 from .types import Model
 
 NS = "https://github.com/uvms-jax/urdf-hydrodynamics"
@@ -47,9 +49,12 @@ _VEHICLE_HYDRO = ("weight", "buoyancy", "volume", "cob", "added_mass", "added_ma
 _LINK_HYDRO = ("volume", "cob", "added_mass", "added_mass_linear", "added_mass_angular",
                "drag_linear", "drag_quadratic", "drag_quadratic_norm", "drag_point",
                "friction_viscous", "friction_coulomb", "tau_max", "q0")
-_THRUSTER_KEYS = ("positions", "directions", "f_min", "f_max", "time_constant", "deadband")
+_THRUSTER_KEYS = THRUSTER_KEYS
+_VEHICLE_ELEMENTS = ("added_mass", "damping_linear", "damping_quadratic", "thrusters")
 _MOTOR_LAG = "motor_time_constant"    # per link in uvms:hydrodynamics; [arm] in the TOML layout
 _MODEL_KEYS = ("name", "rho", "gravity", "coulomb_width")
+_ELEMENTS = ("model", "origin", "hydrodynamics")
+_RIGID = VEHICLE_KEYS + LINK_KEYS + JOINT_KEYS["dh"] + JOINT_KEYS["urdf"]    # model-file keys the URDF gives
 
 
 # --- import: parsing helpers --------------------------------------------------
@@ -108,8 +113,7 @@ def _exact_origins(src, root):
             src.fail(where, f"joint {name!r} is not defined" if name else "missing attribute 'joint'")
         if name in out:
             src.fail(where, "duplicate element")
-        if set(el.attrib) - {"joint", "R"}:
-            src.fail(where, f"unknown attribute {sorted(set(el.attrib) - {'joint', 'R'})[0]!r} (expected joint, R)")
+        _attributes(src, el, where, ("joint", "R"))
         out[name] = src.floats(el, "R", where, 9).reshape(3, 3)
     return out
 
@@ -142,20 +146,17 @@ def _link_inertial(src, link):
 def _ext_values(src, el, where, vehicle):
     """The TOML-layout dict of one uvms:hydrodynamics element."""
     out = {}
-    for key, val in el.attrib.items():
+    _attributes(src, el, where, ("link",) + (_VEHICLE_HYDRO[:-1] if vehicle else _LINK_HYDRO + (_MOTOR_LAG,)))
+    for key in el.attrib:
         if key == "link":
             continue
-        allowed = _VEHICLE_HYDRO if vehicle else _LINK_HYDRO + (_MOTOR_LAG,)
-        if key not in allowed:
-            src.fail(where, f"unknown attribute {key!r} (expected {', '.join(allowed)})")
         x = src.floats(el, key, where)
         out[key] = float(x[0]) if x.size == 1 else x
     for child in el:
         key = child.tag.split("}")[-1]
         cw = f"{where} <uvms:{key}>"
         if key == "thrusters" and vehicle:
-            if set(child.attrib) - set(_THRUSTER_KEYS):
-                src.fail(cw, f"unknown attribute {sorted(set(child.attrib) - set(_THRUSTER_KEYS))[0]!r}")
+            _attributes(src, child, cw, _THRUSTER_KEYS)
             req = _THRUSTER_KEYS[:4]                    # time_constant, deadband: optional
             th = {k: src.floats(child, k, cw) for k in _THRUSTER_KEYS if k in req or k in child.attrib}
             for k in ("positions", "directions"):
@@ -164,8 +165,9 @@ def _ext_values(src, el, where, vehicle):
                 th[k] = th[k].reshape(-1, 3)
             out["thrusters"] = {k: float(x[0]) if k not in req and x.size == 1 else x.tolist() for k, x in th.items()}
             continue
-        if key not in ("added_mass", "damping_linear", "damping_quadratic") or (not vehicle and key != "added_mass"):
-            src.fail(cw, "unknown element")
+        elements = _VEHICLE_ELEMENTS if vehicle else ("added_mass",)     # thrusters: read above
+        if key not in elements:
+            src.fail(cw, f"unknown element ({closest(key, elements, lambda k: f'uvms:{k}')})")
         x = src.floats(child, None, cw)
         if x.size not in (6, 36):
             src.fail(cw, f"needs 36 numbers (6x6) or 6 (diagonal), got {x.size}")
@@ -173,21 +175,29 @@ def _ext_values(src, el, where, vehicle):
     return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in out.items()}
 
 
+def _attributes(src, el, where, allowed):
+    """Every attribute of `el` is one of `allowed` (else an error naming the closest)."""
+    for key in el.attrib:
+        if key not in allowed:
+            src.fail(where, f"unknown attribute {key!r} ({closest(key, allowed)})")
+
+
 def _read_hydro(hydro):
     if hydro is None:
         return {}, "hydro"
     if isinstance(hydro, (str, Path)):
-        return read_toml(hydro), str(hydro)
+        return read_toml(hydro, "a hydrodynamics side file"), str(hydro)
     if not isinstance(hydro, dict):
         raise ModelError(f"hydro: expected a dict or a TOML file path, got {type(hydro).__name__}")
     return hydro, "hydro"
 
 
 def _overlay(base, extra, allowed, where, groups=()):
-    for k in extra:
-        if k not in allowed:
-            raise ModelError(f"{where}.{k}: not a hydrodynamic key here (expected one of "
-                             f"{', '.join(allowed)}; rigid-body data come from the URDF)")
+    """`extra` (a table of the side file; its notes dropped) over `base`; the keys of a group
+    replace all of the group's."""
+    extra = {k: v for k, v in extra.items() if k != NOTES}
+    check_keys(extra, where, allowed, {k: "not a hydrodynamic key (rigid-body data and kinematics come from "
+                                          "the URDF)" for k in _RIGID if k not in allowed})
     for g in groups:
         if any(k in extra for k in g):
             for k in g:
@@ -205,10 +215,7 @@ def _parse(path):
         src = _Src("<urdf text>")
     else:
         src = _Src(text)
-        try:
-            text = Path(path).read_text()
-        except (FileNotFoundError, IsADirectoryError, NotADirectoryError):
-            raise ModelError(f"{src.name}: no such file") from None
+        text = read_text(path, "a URDF")
     try:
         root = ET.fromstring(text)
     except ET.ParseError as e:
@@ -303,7 +310,7 @@ def _extensions(src, root, links):
                 src.fail(f"<uvms:hydrodynamics link={ln!r}>", "duplicate element")
             ext[ln] = el
         else:
-            src.fail(f"<uvms:{tag}>", "unknown element (expected uvms:model, uvms:origin, uvms:hydrodynamics)")
+            src.fail(f"<uvms:{tag}>", f"unknown element ({closest(tag, _ELEMENTS, lambda k: f'uvms:{k}')})")
     return ext
 
 
@@ -401,13 +408,13 @@ def load_urdf(path, hydro=None, tool_link: str | None = None) -> Model:
     ext = _extensions(src, root, links)
     hyd, hsrc = _read_hydro(hydro)
     for k in hyd:
-        if k not in ("model", "vehicle", "arm", "notes"):
-            raise ModelError(f"{hsrc}: unknown table [{k}] (expected model, vehicle, arm)")
+        if k not in ("model", "vehicle", "arm", NOTES):
+            raise unknown_key(hsrc, k, ("model", "vehicle", "arm"), table=True)
     n = len(bodies) - 1
     h_arm = hyd.get("arm", {})
-    if set(h_arm) - {"link", _MOTOR_LAG}:
-        raise ModelError(f"{hsrc}: [arm]: only motor_time_constant and [[arm.link]] tables are read "
-                         "(kinematics come from the URDF)")
+    check_keys(h_arm, f"{hsrc}: [arm]", ("link", _MOTOR_LAG),
+               {k: "kinematics come from the URDF (only motor_time_constant and [[arm.link]] tables are read)"
+                for k in ("kinematics", "base_xyz", "base_rpy", "tool_xyz", "tool_rpy", "tool_R")})
     h_links = h_arm.get("link", [])
     if h_links and len(h_links) != n:
         raise ModelError(f"{hsrc}: [[arm.link]]: {len(h_links)} tables for {n} moving joints")
@@ -415,17 +422,16 @@ def load_urdf(path, hydro=None, tool_link: str | None = None) -> Model:
     spec_model = {"name": root.get("name") or Path(src.name).stem}
     if "__model__" in ext:
         el = ext["__model__"]
+        _attributes(src, el, "<uvms:model>", _MODEL_KEYS[1:])
         for k in el.attrib:
-            if k not in _MODEL_KEYS[1:]:
-                src.fail("<uvms:model>", f"unknown attribute {k!r} (expected rho, gravity, coulomb_width)")
             spec_model[k] = float(src.floats(el, k, "<uvms:model>", 1)[0])
     _overlay(spec_model, hyd.get("model", {}), _MODEL_KEYS, f"{hsrc}: [model]")
     veh = _body_data(src, links, ext, bodies[0], True)
     h_veh = dict(hyd.get("vehicle", {}))
     if isinstance(h_veh.get("thrusters"), dict):        # over the URDF's thrusters, key by key
-        for k in sorted(set(h_veh["thrusters"]) - set(_THRUSTER_KEYS)):
-            raise ModelError(f"{hsrc}: [vehicle.thrusters].{k}: unknown key (expected {', '.join(_THRUSTER_KEYS)})")
-        h_veh["thrusters"] = {**veh.get("thrusters", {}), **h_veh["thrusters"]}
+        own = {k: v for k, v in h_veh["thrusters"].items() if k != NOTES}
+        check_keys(own, f"{hsrc}: [vehicle.thrusters]", _THRUSTER_KEYS)
+        h_veh["thrusters"] = {**veh.get("thrusters", {}), **own}
     _overlay(veh, h_veh, _VEHICLE_HYDRO, f"{hsrc}: [vehicle]", groups=[("buoyancy", "volume")])
     tau = list(_tau(src, veh.pop("tau_max", [math.inf] * 6), f"vehicle <link name={bodies[0]['link']!r}>", 6))
 

@@ -15,10 +15,8 @@ field. The format: docs/formats.md#sensors.
 
 from __future__ import annotations
 
-import tomllib
-from pathlib import Path
-
 from ..errors import UsageError
+from .files import read_toml
 
 TOP_KEYS = ("sensors", "notes")
 
@@ -32,14 +30,7 @@ def read_tables(path) -> dict:
     """{channel: {key: value}} of a sensors file (structure and types checked; values are
     checked by `spec`)."""
     from uvms_jax.sensors import CHANNELS, KEYS
-    try:
-        data = tomllib.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise UsageError(f"{path}: no such sensors file") from None
-    except (IsADirectoryError, PermissionError, UnicodeDecodeError) as e:
-        raise UsageError(f"{path}: cannot read the sensors file ({type(e).__name__})") from None
-    except tomllib.TOMLDecodeError as e:
-        raise UsageError(f"{path}: malformed TOML ({e})") from None
+    data = read_toml(path, "sensors")
     for k in data:
         if k not in TOP_KEYS:
             raise UsageError(f"{path}: unknown top-level key {k!r} (expected [sensors.CHANNEL] tables "

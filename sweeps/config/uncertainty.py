@@ -9,12 +9,11 @@ key and the default spec: docs/formats.md#uncertainty.
 from __future__ import annotations
 
 import math
-import tomllib
-from pathlib import Path
 
 import numpy as np
 
 from ..errors import UsageError
+from .files import read_toml
 
 MODEL_KEYS = ("mass_scale", "added_mass_scale", "damping_scale", "com_shift", "cob_shift", "payload",
               "time_constant_scale", "sensor_noise_scale")
@@ -70,12 +69,7 @@ def read_spec(path):
     if path is None:
         raw, mc = DEFAULT, {}
     else:
-        try:
-            data = tomllib.loads(Path(path).read_text())
-        except FileNotFoundError:
-            raise UsageError(f"{path}: no such uncertainty file") from None
-        except tomllib.TOMLDecodeError as e:
-            raise UsageError(f"{path}: malformed TOML ({e})") from None
+        data = read_toml(path, "uncertainty")
         for k in data:
             if k not in ("uncertainty", "montecarlo"):
                 raise UsageError(f"{path}: unknown table [{k}] (expected uncertainty, montecarlo)")
