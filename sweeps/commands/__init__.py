@@ -16,6 +16,7 @@ REGISTRY = {
     "sweep": "sweep",
     "montecarlo": "montecarlo",
     "tune": "tune",
+    "check-controller": "check_controller",
     "export-urdf": "export",
     "cache": "cache",
 }
