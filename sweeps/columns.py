@@ -1,6 +1,6 @@
 """Output columns: their names (one list per concept), units, and the health columns of a run.
 
-Every CSV a command writes has a `units.json` beside it ({file: {column: unit}}), made
+Every CSV a command writes (through `sweeps.store`) has a `units.json` beside it ({file: {column: unit}}), made
 from `units_of(columns)`; metrics.json carries the same under "units". The J names are
 `uvms_jax.metrics.NAMES`; the health quantities are `uvms_jax.health`'s.
 """
@@ -18,6 +18,8 @@ from uvms_jax.metrics import NAMES
 J_NAMES = list(NAMES)
 MARGINS = ["margin_1", "margin_2", "margin_3", "r_star"]
 TAIL = ["tail_pos_error", "tail_att_error"]
+# the adaptive estimate's health (the proposed controller only; other rows leave them empty)
+THETA = ["theta_error_1", "theta_error_2", "theta_error_3", "theta_error_4", "theta_drift", "theta_drifted"]
 
 UNITS = {
     "J1": "m s", "J2": "m s", "J3": "m s",          # S3: the tip's x, y, z
@@ -28,6 +30,10 @@ UNITS = {
     "margin_3": "1 (eigenvalue of the stability condition; > 0 holds)",
     "r_star": "ultimate bound of the composite error (stability.margins)",
     "tail_pos_error": "m", "tail_att_error": "rad",
+    "theta_error_1": "N (Θ̂_1 − Θ_1: the estimate of B − W less the true value, at the mission's end)",
+    "theta_error_2": "N m", "theta_error_3": "N m", "theta_error_4": "N m",
+    "theta_drift": "1 (restoring-wrench error of Θ̂_g over the true one; > 1 drifted: uvms_jax.health)",
+    "theta_drifted": "true/false",
     "diverged": "true/false", "settled": "true/false", "failed": "true/false",
     "sample": "index", "controller": "name", "scenario": "name", "seed": "index",
     "com_shift_x": "m", "com_shift_y": "m", "com_shift_z": "m",
@@ -36,6 +42,13 @@ UNITS = {
 }
 STATS = ("_mean", "_std", "_worst", "_q05", "_q50", "_q95")   # suffixes of a statistic
 SAT_UNIT = "1 (fraction of the mission's control periods at the limit)"
+
+
+def param_columns(labels) -> list:
+    """The columns of tuning parameters (`GainSpace.labels()`): a whole gain or a scalar by its
+    name (K_s, beta), one entry as NAME[i] (K_w[5]), the entries of a tied group joined by
+    "|" (K_s[0|1|2]): no column name holds a comma (docs/formats.md#tune)."""
+    return [label.replace(",", "|") for label in labels]
 
 
 def sat_columns(names) -> list:
@@ -62,7 +75,7 @@ def units_of(columns) -> dict:
 
 
 # uvms sweep's results.csv: a row aggregates the seeds of a gain set
-SWEEP_UNITS = {"diverged": "count of seeds", "settled": "count of seeds"}
+SWEEP_UNITS = {"diverged": "count of seeds", "settled": "count of seeds", "theta_drifted": "count of seeds"}
 # uvms tune's history.csv: its loss is normalised (each J by its value at the starting gains)
 TUNE_UNITS = {"step": "index", "start": "index (0: the starting gains)", "loss": "1 (tracking + penalty)",
               "tracking": "1 (Σ_i w_i J_i / J_i at the starting gains, smooth J, mean over seeds)",
@@ -80,13 +93,18 @@ def write_units(out: Path, files: dict, overrides=None) -> None:
     path.write_text(json.dumps(data, indent=2, ensure_ascii=False) + "\n")
 
 
-def health_cells(h, diverged, steps, names) -> dict:
-    """One run's health columns from its accumulator h (n_act + 2,) over `steps` control
-    periods: sat_<name> (fraction), tail_pos_error, tail_att_error, settled (bool)."""
+def health_cells(h, diverged, steps, names, adaptive=False) -> dict:
+    """One run's health columns from its accumulator h (n_act + 7,) over `steps` control
+    periods: sat_<name> (fraction), tail_pos_error, tail_att_error, settled (bool), and with
+    `adaptive` (a controller with an estimate Θ̂_g: the proposed one) the THETA columns."""
     h = np.asarray(h, np.float64)
     out = {f"sat_{n}": float(v) for n, v in zip(names, health.saturation_fraction(h, steps))}
     out["tail_pos_error"], out["tail_att_error"] = (float(x) for x in health.tail_errors(h))
     out["settled"] = bool(health.settled(h, np.bool_(diverged)))
+    if adaptive:
+        err, drift = health.estimate_error(h)
+        out.update({f"theta_error_{i + 1}": float(e) for i, e in enumerate(err)})
+        out["theta_drift"], out["theta_drifted"] = float(drift), bool(health.drifted(h))
     return out
 
 
@@ -96,3 +114,13 @@ def settle_tolerance() -> dict:
             "tail_fraction": health.TAIL_FRACTION,
             "rule": "not diverged, and over the last tail_fraction of the mission max ||e_pos|| <= "
                     "position_m and max |e_att| <= attitude_rad"}
+
+
+def drift_tolerance() -> dict:
+    """The drifted criterion of an adaptive estimate (theta_drifted), as the manifests record it."""
+    return {"drift": health.DRIFT_TOL, "force_floor_of_weight": health.DRIFT_FORCE,
+            "moment_floor_lever_m": health.DRIFT_ARM,
+            "rule": "at the mission's end, max(|Θ̂_1 − Θ_1| / max(|Θ_1|, force_floor_of_weight W), "
+                    "|k × (Θ̂_m − Θ_m)| / max(|k × Θ_m|, moment_floor_lever_m W)) > drift (k the down axis "
+                    "in the body frame, Θ_m the moment part, W the whole UVMS's weight): the estimate's "
+                    "restoring wrench is farther from the true one than Θ̂ = 0 is"}

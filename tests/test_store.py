@@ -4,6 +4,7 @@ another run's directory refused; and every command's --out checked before any wo
 Nothing here compiles: the lock and the --out checks come before the model is built."""
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -12,7 +13,7 @@ import pytest
 
 from sweeps.cli import main
 from sweeps.errors import UsageError
-from sweeps.store import Store, cell, check_out
+from sweeps.store import LOCK, Store, cell, check_out, write_csv
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = str(ROOT / "tests" / "models" / "phoenix_2link.toml")
@@ -109,3 +110,51 @@ def test_a_run_that_fails_on_its_input_leaves_no_directory(capsys, tmp_path):
     line = _one_line(capsys, ["simulate", "--model", str(bad), "--duration", "0.1", "--out", str(out)])
     assert "actuator_time_constant" in line
     assert not out.exists() and (tmp_path / "runs").exists()
+
+
+def test_a_command_that_ends_leaves_no_lock_file(capsys, tmp_path):
+    """The lock file goes when the store closes, after a finished run and after a failed one
+    (here a model file rejected in a directory that was there before: the directory stays)."""
+    with Store.open(tmp_path / "done", "sweep") as s:
+        s.table("t.csv", ["a"])
+    assert (tmp_path / "done" / "t.csv").exists() and not (tmp_path / "done" / LOCK).exists()
+    bad = tmp_path / "bad.toml"
+    bad.write_text(Path(MODEL).read_text().replace("[vehicle]\n", "[vehicle]\nactuator_time_constant = -1.0\n", 1))
+    out = tmp_path / "sim"
+    out.mkdir()
+    _one_line(capsys, ["simulate", "--model", str(bad), "--duration", "0.1", "--out", str(out)])
+    assert out.is_dir() and not (out / LOCK).exists()
+
+
+def test_a_lock_on_a_removed_lock_file_is_taken_again_on_the_new_one(monkeypatch, tmp_path):
+    """B opened .lock while A held it; A ends (removing the file while still holding it), and
+    B's flock then succeeds on the removed file. B must lock the file the path names now,
+    else a third run C would create another and both would hold the directory."""
+    from sweeps import store
+    out = tmp_path / "out"
+    a = Store.open(out, "sweep")
+    stale = iter([os.open(out / LOCK, os.O_RDWR)])      # B's open, before A ends
+    a.close()
+    real_open = os.open
+    monkeypatch.setattr(store.os, "open", lambda *args: next(stale, None) or real_open(*args))
+    b = Store.open(out, "sweep")
+    monkeypatch.undo()
+    with pytest.raises(UsageError, match="is in use by"):
+        Store.open(out, "sweep")                        # C
+    b.close()
+    assert not (out / LOCK).exists()
+
+
+def test_a_resumed_sweep_says_what_it_ran_and_what_the_file_holds(capsys, tmp_path):
+    """The summary line of a sweep resumed after 1 of its 2 sets: the sets this run added, and
+    how many of the design's the results file now holds; a fresh run: all the sets."""
+    from argparse import Namespace
+    from sweeps.commands import sweep
+    from sweeps.config.design import parse_text
+    results = tmp_path / "results.csv"
+    write_csv(results, ["K_s", "loss_mean"], [[1000, 0.5], [2000, 0.25]])
+    for done, want in ((1, "resumed: 1 new sets x 3 seeds in 3.1 s (run time); results.csv now holds 2 of 2 sets"),
+                       (0, "2 sets x 3 seeds in 3.1 s (run time)")):
+        sweep._print_best(Namespace(quiet=False), results, parse_text(DESIGN), 2, 3, 3.14, done)
+        out = capsys.readouterr().out
+        assert "best loss_mean 0.25 at K_s = 2000" in out and want in out, out

@@ -150,8 +150,9 @@ def run(args) -> int:
 def _finish(store, study, manifest, say):
     """summary.json, boxplots.png and the complete manifest from samples.csv."""
     from ..output import write_json
+    from ..store import read_csv
     out = store.path
-    rows = _read(out / "samples.csv")
+    rows = read_csv(out / "samples.csv")
     by_ctrl = {}
     for c in study.controllers:
         sel = [r for r in rows if r["controller"] == c]
@@ -187,10 +188,3 @@ def controllers_of(args, known):
     if len(set(ctrls)) != len(ctrls):
         raise UsageError(f"{flag}: a controller is named twice ({text})")
     return ctrls
-
-
-def _read(path):
-    import csv
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
-
