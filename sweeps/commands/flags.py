@@ -38,9 +38,24 @@ def current_model_flag(p: argparse.ArgumentParser):
                         "velocity only)")
 
 
-def mission_flags(p: argparse.ArgumentParser, controller_help="proposed (default) | pid | smc | robust"):
-    """--scenario, --controller, --gains, --duration, --current-model."""
-    p.add_argument("--scenario", default="S2", help="S1 | S2 | S3 (default S2)")
+def mission_file_flag(p: argparse.ArgumentParser):
+    """--mission, on every mission command (the table excepted: it is the paper's S1-S3)."""
+    p.add_argument("--mission", default=None, metavar="MISSION",
+                   help="a mission file (TOML) instead of --scenario: waypoints (times or speeds, holds, "
+                        "heading, linear | cubic | min_jerk) or a CSV reference, tip waypoints, joint "
+                        "references, currents (constant, sinusoid, Gauss-Markov following --seed), initial "
+                        "state, NED or ENU (docs/missions.md; S1-S3 and examples: docs/examples/missions/)")
+
+
+CONTROLLER_HELP = ("proposed (default) | pid | smc | robust, or your own: FILE.py:ATTR, package.module:ATTR "
+                   "or an installed entry point (docs/controllers.md; check it with uvms check-controller)")
+
+
+def mission_flags(p: argparse.ArgumentParser, controller_help=CONTROLLER_HELP):
+    """--scenario, --mission, --controller, --gains, --duration, --current-model."""
+    from ..config.mission import DefaultScenario
+    p.add_argument("--scenario", default=DefaultScenario("S2"), help="S1 | S2 | S3 (default S2)")
+    mission_file_flag(p)
     p.add_argument("--controller", default="proposed", help=controller_help)
     p.add_argument("--gains", default=None, metavar="FILE",
                    help="gains TOML: tables [proposed] [pid] [smc] [robust] [joints]; "

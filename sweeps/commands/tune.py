@@ -32,7 +32,7 @@ import numpy as np
 from ..config.models import resolve_model
 from ..errors import UsageError
 from ..config.tune import DEFAULTS, resolve  # noqa: F401  (DEFAULTS: the [tune] keys)
-from .flags import common, current_model_flag, plant_flags
+from .flags import CONTROLLER_HELP, common, current_model_flag, plant_flags
 from ..columns import J_NAMES, MARGINS, param_columns
 from ..output import write_json
 
@@ -62,7 +62,7 @@ def add_parser(sub):
                    help="TOML with a [tune] table of these flags' settings and [tune.gains.NAME] tables "
                         "(docs/formats.md#tune); flags win")
     t.add_argument("--scenario", default=None, help="S1 | S2 | S3, or several comma-separated (default S2)")
-    t.add_argument("--controller", default=None, help="proposed (default) | pid | smc | robust")
+    t.add_argument("--controller", default=None, help=CONTROLLER_HELP)
     t.add_argument("--gains", default=None, metavar="FILE",
                    help="starting gains TOML (docs/formats.md#gains; default: the paper's)")
     t.add_argument("--duration", type=float, default=None, help="mission length [s] (default 50)")
