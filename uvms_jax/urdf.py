@@ -49,7 +49,6 @@ _VEHICLE_HYDRO = ("weight", "buoyancy", "volume", "cob", "added_mass", "added_ma
 _LINK_HYDRO = ("volume", "cob", "added_mass", "added_mass_linear", "added_mass_angular",
                "drag_linear", "drag_quadratic", "drag_quadratic_norm", "drag_point",
                "friction_viscous", "friction_coulomb", "tau_max", "q0")
-_THRUSTER_KEYS = THRUSTER_KEYS
 _VEHICLE_ELEMENTS = ("added_mass", "damping_linear", "damping_quadratic", "thrusters")
 _MOTOR_LAG = "motor_time_constant"    # per link in uvms:hydrodynamics; [arm] in the TOML layout
 _MODEL_KEYS = ("name", "rho", "gravity", "coulomb_width")
@@ -146,7 +145,8 @@ def _link_inertial(src, link):
 def _ext_values(src, el, where, vehicle):
     """The TOML-layout dict of one uvms:hydrodynamics element."""
     out = {}
-    _attributes(src, el, where, ("link",) + (_VEHICLE_HYDRO[:-1] if vehicle else _LINK_HYDRO + (_MOTOR_LAG,)))
+    own = tuple(k for k in _VEHICLE_HYDRO if k != "thrusters") if vehicle else _LINK_HYDRO + (_MOTOR_LAG,)
+    _attributes(src, el, where, ("link",) + own)           # thrusters: a child element
     for key in el.attrib:
         if key == "link":
             continue
@@ -156,9 +156,9 @@ def _ext_values(src, el, where, vehicle):
         key = child.tag.split("}")[-1]
         cw = f"{where} <uvms:{key}>"
         if key == "thrusters" and vehicle:
-            _attributes(src, child, cw, _THRUSTER_KEYS)
-            req = _THRUSTER_KEYS[:4]                    # time_constant, deadband: optional
-            th = {k: src.floats(child, k, cw) for k in _THRUSTER_KEYS if k in req or k in child.attrib}
+            _attributes(src, child, cw, THRUSTER_KEYS)
+            req = THRUSTER_KEYS[:4]                    # time_constant, deadband: optional
+            th = {k: src.floats(child, k, cw) for k in THRUSTER_KEYS if k in req or k in child.attrib}
             for k in ("positions", "directions"):
                 if th[k].size % 3:
                     src.fail(cw, f"{k} needs 3 numbers per thruster")
@@ -430,7 +430,7 @@ def load_urdf(path, hydro=None, tool_link: str | None = None) -> Model:
     h_veh = dict(hyd.get("vehicle", {}))
     if isinstance(h_veh.get("thrusters"), dict):        # over the URDF's thrusters, key by key
         own = {k: v for k, v in h_veh["thrusters"].items() if k != NOTES}
-        check_keys(own, f"{hsrc}: [vehicle.thrusters]", _THRUSTER_KEYS)
+        check_keys(own, f"{hsrc}: [vehicle.thrusters]", THRUSTER_KEYS)
         h_veh["thrusters"] = {**veh.get("thrusters", {}), **own}
     _overlay(veh, h_veh, _VEHICLE_HYDRO, f"{hsrc}: [vehicle]", groups=[("buoyancy", "volume")])
     tau = list(_tau(src, veh.pop("tau_max", [math.inf] * 6), f"vehicle <link name={bodies[0]['link']!r}>", 6))

@@ -31,7 +31,7 @@ KINDS = {
 FLAG_KINDS = {"model": "model", "hydro": "hydro", "gains": "gains", "design": "design", "uncertainty": "uncertainty",
               "config": "tune", "sensors": "sensors"}
 # the kinds a file of each kind may look like (a side file has the model file's layout)
-ACCEPTS = {"hydro": ("model", "hydro"), "urdf": ("urdf",)}
+ACCEPTS = {"hydro": ("model",)}
 _SCAN = 50                 # directory entries looked at for a "did you mean" suggestion
 
 
