@@ -19,7 +19,7 @@ MODEL = str(ROOT / "tests" / "models" / "phoenix_2link.toml")
 DESIGN = str(ROOT / "docs" / "examples" / "sweep_small.toml")
 EXAMPLES = ROOT / "docs" / "examples"
 KIND = {"model": "model", "hydro": "hydro", "gains": "gains", "design": "design", "uncertainty": "uncertainty",
-        "config": "tune", "sensors": "sensors"}           # dest of a file flag -> what it reads
+        "config": "tune", "sensors": "sensors", "mission": "mission"}     # dest of a file flag -> what it reads
 URDF = """<?xml version="1.0"?>
 <robot name="tiny" xmlns:uvms="https://github.com/uvms-jax/urdf-hydrodynamics">
   <link name="base_link"><inertial><mass value="10"/>
@@ -42,11 +42,13 @@ def _commands():
 
 def file_flags():
     """(command, flag or None for a positional, dest) of every argument that reads a file: a
-    metavar FILE or *.toml (the rule of tests/test_formats_doc.py), --out excepted."""
+    metavar FILE or *.toml (the rule of tests/test_formats_doc.py; --out excepted), or a dest
+    that `sweeps.config.files` reads."""
+    from sweeps.config.files import FLAG_KINDS
     for cmd, parser in _commands().items():
         for a in parser._actions:
             metavar = str(a.metavar or "")
-            if ("FILE" in metavar or metavar.endswith(".toml")) and a.dest != "out":
+            if (("FILE" in metavar or metavar.endswith(".toml")) and a.dest != "out") or a.dest in FLAG_KINDS:
                 yield cmd, (a.option_strings[0] if a.option_strings else None), a.dest
 
 
@@ -76,7 +78,8 @@ def one_line_exit_2(capsys, argv, tmp_path):
 
 
 def test_every_file_flag_is_covered():
-    assert {d for _, _, d in FLAGS} == set(KIND)            # a new file flag: give it a kind here
+    from sweeps.config.files import FLAG_KINDS
+    assert {d for _, _, d in FLAGS} <= set(KIND) == set(FLAG_KINDS)     # a new file flag: give it a kind
     assert len(FLAGS) >= 28                                  # 7 commands or more; cache reads no file
 
 

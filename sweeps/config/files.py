@@ -26,10 +26,11 @@ KINDS = {
     "uncertainty": ("uncertainty file (docs/formats.md#uncertainty)", "--uncertainty", (), "uncertainty file"),
     "tune": ("tune config (docs/formats.md#tune)", "--config", (), "config file"),
     "sensors": ("sensors file (docs/formats.md#sensors)", "--sensors", (), "sensors file"),
+    "mission": ("mission file (docs/missions.md)", "--mission", (), "mission file"),
 }
 # the argparse dest of every flag that takes a file -> its kind (a --model ending in .urdf: "urdf")
 FLAG_KINDS = {"model": "model", "hydro": "hydro", "gains": "gains", "design": "design", "uncertainty": "uncertainty",
-              "config": "tune", "sensors": "sensors"}
+              "config": "tune", "sensors": "sensors", "mission": "mission"}
 # the kinds a file of each kind may look like (a side file has the model file's layout)
 ACCEPTS = {"hydro": ("model",)}
 _SCAN = 50                 # directory entries looked at for a "did you mean" suggestion
@@ -46,13 +47,15 @@ def looks_like(data: dict):
     from .gains import TABLES as GAINS
     keys = set(data)
     for kind, table in (("design", "sweep"), ("tune", "tune"), ("sensors", "sensors"),
-                        ("uncertainty", "uncertainty"), ("uncertainty", "montecarlo")):
+                        ("uncertainty", "uncertainty"), ("uncertainty", "montecarlo"), ("mission", "mission")):
         if table in keys:
             return kind
-    if keys & {"vehicle", "arm", "model"}:
-        return "model"
     if keys and keys <= set(GAINS):
         return "gains"
+    if keys & {"tip", "joints", "current", "initial"}:
+        return "mission"
+    if keys & {"vehicle", "arm", "model"}:
+        return "model"
     return None
 
 
