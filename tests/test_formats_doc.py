@@ -287,7 +287,9 @@ def test_help_points_only_to_existing_files(monkeypatch):
     anchors = set(sections())
     for cmd, text in _helps(monkeypatch).items():
         assert "design.md" not in text, cmd
-        py = re.findall(r"[\w/]+\.py\b", text)
+        # Python files: the FILE.py placeholder of --controller FILE.py:ATTR, or a user's
+        # controller file that ships in the repository (docs/examples/controllers/)
+        py = [f for f in re.findall(r"[\w/]+\.py\b", text) if f != "FILE.py" and not (ROOT / f).is_file()]
         assert not py, (cmd, py)
         for path, anchor in re.findall(rf"(?<![\w/.$~-])((?:{'|'.join(REPO_DIRS)})/[\w./-]*\w)(?:#([\w-]+))?", text):
             assert (ROOT / path).exists(), (cmd, path)
@@ -325,4 +327,5 @@ def test_every_subcommand_help_shows_an_example(monkeypatch):
             top.parse_args(argv)                        # the flags exist (UsageError otherwise)
             for tok in argv:
                 if tok.startswith(tuple(d + "/" for d in REPO_DIRS)):
-                    assert (ROOT / tok).exists(), (cmd, tok)
+                    path = re.sub(r"\.py:\w+$", ".py", tok)          # --controller FILE.py:ATTR
+                    assert (ROOT / path).exists(), (cmd, tok)
