@@ -357,7 +357,7 @@ def _scan_body(lp: _Loop, tail0: int):
         x_new, act, tau, cmd, queue = lp.actuate(c, tau_cmd, x, t, current_at)
         gm = c.gm
         if dist is not None:
-            gm = scenarios.gm_step(dist, c.gm, jax.random.fold_in(lp.key_gm, k), dt)
+            gm = scenarios.gm_step(dist, c.gm, jax.random.fold_in(lp.key_gm, k), dt, scn)    # scn.gm: bounds
         e = _error(model, scn, x, ref, tip_ref)
         acc = metrics_update(c.acc, e, None, tau[:6], dt, smooth=lp.smooth, delta=lp.delta,
                              width_max=lp.width_max)

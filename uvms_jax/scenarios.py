@@ -36,6 +36,9 @@ Currents (inertial frame): v_c = s · cur_amp ∘ sin(2π cur_freq t + cur_phase
 with s, δφ from a `Disturbance` (1 and 0 by default) and x_gm a Gauss–Markov state. How
 the current acts on the bodies is the scenario's current model (`make(current_model=...)`,
 leaf flow_forces): "fossen" (default) or "relative".
+
+A mission file's paths and bounded Gauss–Markov current (`route`, `gm`; None by default,
+`uvms_jax.missions`) replace the sinusoids they cover; `draw` hands the process to the run.
 """
 
 from __future__ import annotations
@@ -47,6 +50,7 @@ import jax
 import jax.numpy as jnp
 from jax.ad_checkpoint import checkpoint_name
 
+from . import missions
 from . import spatial as sp
 from .controllers.base import Reference
 from .types import CURRENT_MODELS, Current, State, _pytree, flow_forces_of, static
@@ -96,6 +100,8 @@ class Scenario:
     duration: float = static(50.0)    # horizon [s]
     substeps: int = static(1)         # plant steps per control period
     delay: int = static(0)            # control periods between a measurement and its command's action
+    route: missions.Route | None = None      # a mission file's paths: replace the sinusoids they cover
+    gm: missions.GaussMarkov | None = None   # a mission file's bounded Gauss–Markov current
 
     @property
     def steps(self) -> int:
@@ -252,14 +258,16 @@ def _euler_rate_matrix_dot(att, att_dot):
 
 
 def euler_reference(scn: Scenario, t):
-    """Θ_d, Θ̇_d, Θ̈_d (3,) at t."""
-    return _held_sine(scn.att_offset, scn.att_amp, scn.att_freq, scn.att_phase, t, scn.hold_time)
+    """Θ_d, Θ̇_d, Θ̈_d (3,) at t (a mission's pose path where it has one)."""
+    sine = _held_sine(scn.att_offset, scn.att_amp, scn.att_freq, scn.att_phase, t, scn.hold_time)
+    return missions.pose(scn.route, t, (None, sine))[1]
 
 
 def reference(scn: Scenario, t, q0) -> Reference:
     """Vehicle and joint references at time t (see the module doc for frames); q0 (n,) is
     the centre of the joint motion."""
     p, p_dot, p_ddot = _held_sine(scn.p_offset, scn.p_amp, scn.p_freq, scn.p_phase, t, scn.hold_time)
+    (p, p_dot, p_ddot), _ = missions.pose(scn.route, t, ((p, p_dot, p_ddot), None))
     att, att_dot, att_ddot = euler_reference(scn, t)
     quat = sp.euler_to_quat(att)
     R = sp.quat_to_rot(quat)
@@ -272,6 +280,7 @@ def reference(scn: Scenario, t, q0) -> Reference:
     n = q0.shape[0]
     q, qd, qdd = _held_sine(q0, _fit(scn.q_amp, n), _fit(scn.q_freq, n), _fit(scn.q_phase, n),
                             t, scn.q_hold)
+    q, qd, qdd = missions.joints(scn.route, t, q0, (q, qd, qdd))
     return Reference(p=p, quat=quat, nu=jnp.concatenate([v, w]), nu_dot=jnp.concatenate([v_dot, w_dot]),
                      p_dot=p_dot, q=q, qd=qd, qdd=qdd)
 
@@ -291,8 +300,9 @@ def tip_reference(scn: Scenario, t, p_tip0=None) -> TipReference:
     tip_relative = 0 reads the paper's coordinates as absolute."""
     inf = jnp.asarray(jnp.inf, scn.tip_amp.dtype)
     p, v, a = _held_sine(scn.tip_offset, scn.tip_amp, scn.tip_freq, scn.tip_phase, t, inf)
+    p0 = scn.tip_offset + scn.tip_amp * jnp.sin(scn.tip_phase)                  # f(0)
+    p, v, a, p0 = missions.tip(scn.route, t, (p, v, a, p0))
     if p_tip0 is not None:
-        p0 = scn.tip_offset + scn.tip_amp * jnp.sin(scn.tip_phase)
         p = p + scn.tip_relative * (p_tip0 - p0)
     return TipReference(p=p, p_dot=v, p_ddot=a)
 
@@ -370,10 +380,14 @@ def draw(scn: Scenario, key, spec: DisturbanceSpec | None = None) -> Disturbance
     c = lambda x, shape=(3,): jnp.broadcast_to(jnp.asarray(x, dt), shape)
     k = jax.random.split(key, 6)
     n3 = lambda kk: jax.random.normal(kk, (3,), dt)
+    gm_sigma, gm_tau = c(spec.gm_sigma), c(spec.gm_tau, ())
+    if scn.gm is not None:          # the mission's own process; a spec with gm_sigma > 0 replaces it
+        own = jnp.any(gm_sigma > 0)
+        gm_sigma, gm_tau = jnp.where(own, gm_sigma, scn.gm.sigma), jnp.where(own, gm_tau, scn.gm.tau)
     return Disturbance(
         current_scale=jnp.exp(c(spec.current_scale, ()) * jax.random.normal(k[0], (), dt)),
         current_phase=c(spec.current_phase) * n3(k[1]),
-        gm_tau=c(spec.gm_tau, ()), gm_sigma=c(spec.gm_sigma), gm_x0=c(spec.gm_sigma) * n3(k[2]),
+        gm_tau=gm_tau, gm_sigma=gm_sigma, gm_x0=missions.gm_clip(scn.gm, scn.cur_bias, gm_sigma * n3(k[2])),
         noise_p=c(spec.noise_pos), noise_att=c(spec.noise_att),
         noise_nu=jnp.concatenate([c(spec.noise_lin_vel), c(spec.noise_ang_vel)]),
         noise_q=c(spec.noise_q, ()), noise_qd=c(spec.noise_qd, ()),
@@ -399,12 +413,14 @@ def current(scn: Scenario, t, dist: Disturbance | None = None, gm=None) -> Curre
     return Current(velocity=v, acceleration=a, flow_forces=scn.flow_forces)
 
 
-def gm_step(dist: Disturbance, x, key, dt):
+def gm_step(dist: Disturbance, x, key, dt, scn: Scenario | None = None):
     """Exact discretisation of dx = −x/τ dt + σ sqrt(2/τ) dW over dt:
-    x⁺ = a x + σ sqrt(1 − a²) N(0, 1),  a = exp(−dt/τ)  (stationary std σ)."""
+    x⁺ = a x + σ sqrt(1 − a²) N(0, 1),  a = exp(−dt/τ)  (stationary std σ); with a
+    scenario whose `gm` has bounds, x⁺ is clipped to lo ≤ cur_bias + x⁺ ≤ hi."""
     a = jnp.exp(-dt / dist.gm_tau)
     b = jnp.sqrt(-jnp.expm1(-2.0 * dt / dist.gm_tau))
-    return a * x + dist.gm_sigma * b * jax.random.normal(key, jnp.shape(x), x.dtype)
+    x = a * x + dist.gm_sigma * b * jax.random.normal(key, jnp.shape(x), x.dtype)
+    return x if scn is None else missions.gm_clip(scn.gm, scn.cur_bias, x)     # a mission's bounds
 
 
 def measure(state: State, dist: Disturbance, key) -> State:

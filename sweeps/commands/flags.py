@@ -53,7 +53,7 @@ CONTROLLER_HELP = ("proposed (default) | pid | smc | robust, or your own: FILE.p
 
 def mission_flags(p: argparse.ArgumentParser, controller_help=CONTROLLER_HELP):
     """--scenario, --mission, --controller, --gains, --duration, --current-model."""
-    from ..config.mission import DefaultScenario
+    from ..config.mission_args import DefaultScenario
     p.add_argument("--scenario", default=DefaultScenario("S2"), help="S1 | S2 | S3 (default S2)")
     mission_file_flag(p)
     p.add_argument("--controller", default="proposed", help=controller_help)

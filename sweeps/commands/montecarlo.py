@@ -77,6 +77,8 @@ class Study:
     @staticmethod
     def from_args(args) -> "Study":
         from ..engine.mission import CONTROLLERS
+        from ..config.mission_args import from_args as mission_of
+        mission_of(args)                       # --mission: parsed and checked before anything compiles
         unc, mc = read_spec(args.uncertainty)
         samples = args.samples if args.samples is not None else mc.get("samples", 64)
         if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
@@ -96,11 +98,18 @@ class Study:
         return {**(plant or {}), "scenario": args.scenario, "controllers": self.controllers, "gains": args.gains,
                 "duration": args.duration, "samples": self.samples, "seed": self.seed, "model": model.name,
                 "x64": bool(args.x64), "current_model": args.current_model or "fossen", "failure": self.failure,
-                "uncertainty": {k: [v[0], v[1]] for k, v in self.unc.items()}}
+                "uncertainty": {k: [v[0], v[1]] for k, v in self.unc.items()}, **_mission(args)}
+
+
+def _mission(args) -> dict:
+    """The manifest entries of --mission (none without one: older run directories resume)."""
+    from ..config.mission_args import mission_info
+    return mission_info(args) if args.mission else {}
 
 
 def run(args) -> int:
     import jax.numpy as jnp
+    from ..config.mission_args import scenario_of
     from uvms_jax import health, scenarios
     from ..columns import TAIL, health_cells, sat_columns, settle_tolerance, write_units
     from ..config.gains import as_tables
@@ -115,7 +124,8 @@ def run(args) -> int:
         base = resolve_model(args)
         values = draw_model_values(study.unc, study.samples, np.random.default_rng(study.seed))
         spec = scenarios.DisturbanceSpec(**{k: study.unc[k][1]["value"] for k in DIST_KEYS if k in study.unc})
-        missions = {c: build(base, args.scenario, c, args.gains, args.duration, dtype, args.current_model,
+        scn = scenario_of(args, dtype)                          # --scenario's name or --mission's Scenario
+        missions = {c: build(base, scn, c, args.gains, args.duration, dtype, args.current_model,
                              **study.plant) for c in CONTROLLERS}
         plant = plant_info(missions[study.controllers[0]])
         actuators = health.actuator_names(missions[study.controllers[0]].model)
@@ -126,7 +136,7 @@ def run(args) -> int:
         gains = {c: as_tables({c: missions[c].gains.vehicle, "joints": missions[c].gains.joints})
                  for c in study.controllers}
         manifest = {**model_info(args, base), "gains": gains, "chunk": args.chunk,
-                    "settle_tolerance": settle_tolerance(), **plant,
+                    "settle_tolerance": settle_tolerance(), **plant, **_mission(args),
                     **run_info(args), "complete": False}
         store.write_manifest(manifest)
         write_units(store.path, {"samples.csv": header})

@@ -59,9 +59,11 @@ def add_parser(sub):
 def _check(args):
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise UsageError(f"--duration must be a positive number, got {args.duration}")
-    if args.seed is not None and args.uncertainty is None and args.sensors is None:
-        raise UsageError("--seed needs --uncertainty FILE or --sensors FILE: without spreads or sensor "
-                         "noise every seed is the same (deterministic) mission")
+    from ..config.mission_args import from_args
+    mf = from_args(args)                     # --mission: parsed and checked before anything compiles
+    if args.seed is not None and args.uncertainty is None and args.sensors is None and not (mf and mf.noisy):
+        raise UsageError("--seed needs --uncertainty FILE, --sensors FILE or a --mission with a Gauss-Markov "
+                         "current: without spreads or noise every seed is the same (deterministic) mission")
     return plant_args(args)
 
 
@@ -73,6 +75,7 @@ def run(args) -> int:
     from uvms_jax.controllers import common
     from ..config.controllers import out_label
     from ..config.gains import as_tables
+    from ..config.mission_args import mission_info, scenario_of
     from ..engine.mission import build, run as run_mission
     from ..config.uncertainty import disturbance_spec
     from ..store import Store, check_out
@@ -83,7 +86,7 @@ def run(args) -> int:
     spec = None if args.uncertainty is None else disturbance_spec(args.uncertainty, "uvms simulate")
     with Store.open(out, "simulate") as store:
         model = resolve_model(args)
-        mission = build(model, args.scenario, args.controller, args.gains, args.duration, dtype,
+        mission = build(model, scenario_of(args, dtype), args.controller, args.gains, args.duration, dtype,
                         args.current_model, **plant)
         seed = args.seed if args.seed is not None else 0
         dist = scenarios.draw(mission.scenario, jax.random.PRNGKey(seed), spec)
@@ -105,7 +108,7 @@ def run(args) -> int:
                               "gains": as_tables({mission.controller_name: mission.gains.vehicle,
                                                   "joints": mission.gains.joints}),
                               "steps": int(mission.scenario.steps), "wall_s": wall, "seed": seed,
-                              "current_model": scenarios.current_model_of(mission.scenario),
+                              "current_model": scenarios.current_model_of(mission.scenario), **mission_info(args),
                               "disturbance": None if spec is None else dataclasses.asdict(spec),
                               **plant_info(mission),
                               "settle_tolerance": settle_tolerance(), **run_info(args)})

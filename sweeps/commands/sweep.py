@@ -26,7 +26,7 @@ from ..config.models import resolve_model
 from ..errors import UsageError
 from ..config.design import parse
 from ..plots import read_results, sweep_figure as figure, sweep_figures_extra as figures_extra  # noqa: F401
-from .flags import common, current_model_flag, distributed_flags, plant_args, plant_flags
+from .flags import common, current_model_flag, distributed_flags, mission_file_flag, plant_args, plant_flags
 
 
 def add_parser(sub):
@@ -50,6 +50,7 @@ def add_parser(sub):
     w.add_argument("--chunk", type=int, default=None, help="gain sets per compiled batch (default 256)")
     w.add_argument("--seeds", type=int, default=None, help="seeds per gain set (default: the design's)")
     current_model_flag(w)
+    mission_file_flag(w)                       # wins over the design's scenario / mission
     w.add_argument("--duration", type=float, default=None, help="mission length [s] (default: the scenario's 50 s)")
     plant_flags(w)
     distributed_flags(w)
@@ -70,12 +71,13 @@ def _check(args) -> None:
     return plant_args(args)
 
 
-def seeds_of(design, args, say) -> int:
+def seeds_of(design, args, say, noisy=False) -> int:
     """Seeds per gain set: --seeds or the design's; 1 (with a warning) when the design has no
-    disturbance spreads, since every seed would then be the same mission."""
+    disturbance spreads and the mission no noise of its own (`noisy`: a mission file's
+    Gauss-Markov current), since every seed would then be the same mission."""
     seeds = args.seeds or design.seeds
     spreads = {k: v for k, v in design.disturbance.items() if k != "gm_tau"}
-    if seeds > 1 and not any(np.any(np.asarray(v) != 0) for v in spreads.values()):
+    if seeds > 1 and not noisy and not any(np.any(np.asarray(v) != 0) for v in spreads.values()):
         say(f"warning: the design has no [sweep.disturbance] spreads, so its {seeds} seeds would all be "
             "the same mission: running 1 seed (add [sweep.disturbance] spreads to vary them)")
         return 1
@@ -130,17 +132,20 @@ def run(args) -> int:
     plant = _check(args)
     check_out(args.out)
     design = parse(args.design)
+    from ..config.mission_args import for_design, info
+    mf = for_design(design, args.mission)          # parsed and checked before anything compiles
     with Store.open(process_out(args.out), "sweep") as store:
-        seeds = seeds_of(design, args, say)
+        seeds = seeds_of(design, args, say, mf is not None and mf.noisy)
         dtype = jnp.float64 if args.x64 else jnp.float32
         model = resolve_model(args)
-        mission = build(model, design.scenario, design.controller, None, args.duration, dtype, args.current_model,
-                        **plant)
+        mission = build(model, mf.scenario(dtype) if mf else design.scenario, design.controller, None,
+                        args.duration, dtype, args.current_model, **plant)
         check_params(design.params, mission.spec, mission.model.n_joints, str(args.design))
         N = design.table.shape[0]
         chunk = min(args.chunk or DEFAULT_CHUNK, N)
-        store.resolved = _resolved(design, model, jnp.dtype(dtype).name, seeds, float(mission.scenario.duration),
-                                   scenarios.current_model_of(mission.scenario), plant_info(mission))
+        store.resolved = {**_resolved(design, model, jnp.dtype(dtype).name, seeds, float(mission.scenario.duration),
+                                      scenarios.current_model_of(mission.scenario), plant_info(mission)),
+                          **(info(mf) if mf else {})}
         header = design.columns + batch.stat_columns(design.controller, health.actuator_names(mission.model))
         done = store.table("results.csv", header)
         if done > N:
@@ -149,7 +154,7 @@ def run(args) -> int:
                     "gains": as_tables({mission.controller_name: mission.gains.vehicle, "joints": mission.gains.joints}),
                     "gains_note": "the gains of every set but the swept columns",
                     "settle_tolerance": settle_tolerance(), "devices": jax.device_count(),
-                    "resumed_from_row": done, **plant_info(mission), **run_info(args)}
+                    "resumed_from_row": done, **plant_info(mission), **info(mf), **run_info(args)}
         store.write_manifest(manifest)
         write_units(store.path, {"results.csv": header}, SWEEP_UNITS)
         K = math.ceil((N - done) / chunk)

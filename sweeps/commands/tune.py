@@ -32,7 +32,7 @@ import numpy as np
 from ..config.models import resolve_model
 from ..errors import UsageError
 from ..config.tune import DEFAULTS, resolve  # noqa: F401  (DEFAULTS: the [tune] keys)
-from .flags import CONTROLLER_HELP, common, current_model_flag, plant_flags
+from .flags import CONTROLLER_HELP, common, current_model_flag, mission_file_flag, plant_flags
 from ..columns import J_NAMES, MARGINS, param_columns
 from ..output import write_json
 
@@ -62,6 +62,7 @@ def add_parser(sub):
                    help="TOML with a [tune] table of these flags' settings and [tune.gains.NAME] tables "
                         "(docs/formats.md#tune); flags win")
     t.add_argument("--scenario", default=None, help="S1 | S2 | S3, or several comma-separated (default S2)")
+    mission_file_flag(t)                           # several comma-separated; with --scenario: both sets
     t.add_argument("--controller", default=None, help=CONTROLLER_HELP)
     t.add_argument("--gains", default=None, metavar="FILE",
                    help="starting gains TOML (docs/formats.md#gains; default: the paper's)")
@@ -170,7 +171,8 @@ def _setup(args, cfg, say):
     dtype = jnp.float64 if args.x64 else jnp.float32
     base = resolve_model(args)
     plant = {k: cfg[k] for k in ("control_dt", "substeps", "delay", "sensors")}
-    missions = [build(base, s, cfg["controller"], cfg["gains"], cfg["duration"], dtype, cfg["current_model"], **plant)
+    from ..config.mission_args import scenario_for
+    missions = [build(base, scenario_for(cfg, s, dtype), cfg["controller"], cfg["gains"], cfg["duration"], dtype, cfg["current_model"], **plant)
                 for s in cfg["scenarios"]]
     spec, model_unc = robust_spec(cfg["uncertainty"])
     try:

@@ -1,7 +1,7 @@
 """Sweep designs (TOML, docs/formats.md#design) -> a table of gain sets.
 
     [sweep]
-    scenario = "S2"
+    scenario = "S2"            # or mission = "path/to/mission.toml" (docs/missions.md; CWD-relative)
     controller = "proposed"
     seeds = 4
     method = "grid"            # grid | random | lhs
@@ -37,7 +37,7 @@ from ..errors import UsageError
 from .files import read_toml
 
 METHODS = ("grid", "random", "lhs")
-SWEEP_KEYS = ("scenario", "controller", "seeds", "method", "samples", "seed", "gains", "disturbance")
+SWEEP_KEYS = ("scenario", "mission", "controller", "seeds", "method", "samples", "seed", "gains", "disturbance")
 PARAM_KEYS = ("values", "min", "max", "n", "scale")
 SCALES = ("linear", "log")
 _NAME = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)(?:\[(\d+)\])?$")
@@ -66,6 +66,7 @@ class Design:
     params: list
     table: np.ndarray    # (N, P)
     disturbance: dict = dataclasses.field(default_factory=dict)   # DisturbanceSpec spreads
+    mission: str | None = None         # a mission file (docs/missions.md) instead of the scenario
 
     @property
     def columns(self):
@@ -80,7 +81,8 @@ class Design:
                           for p in self.params},
                 "disturbance": dict(self.disturbance),
                 "sets": int(self.table.shape[0]),
-                "table": [[float(x) for x in row] for row in self.table]}
+                "table": [[float(x) for x in row] for row in self.table],
+                **({"mission": self.mission} if self.mission is not None else {})}
 
 
 def _num(v, where):
@@ -229,7 +231,9 @@ def _design(data: dict, where: str) -> Design:
         if k not in SWEEP_KEYS:
             raise UsageError(f"{where}: [sweep] unknown key {k!r} (expected {', '.join(SWEEP_KEYS)})")
     from uvms_jax.scenarios import REGISTRY as SCENARIOS
-    scenario = sw.get("scenario", "S2")
+    scenario, mission = sw.get("scenario", "S2"), sw.get("mission")
+    if mission is not None and (not isinstance(mission, str) or "scenario" in sw):
+        raise UsageError(f"{where}: [sweep] mission must be a mission file's path, given instead of scenario")
     if scenario not in SCENARIOS:
         raise UsageError(f"{where}: [sweep] unknown scenario {scenario!r} (choose from {', '.join(SCENARIOS)})")
     controller = sw.get("controller", "proposed")
@@ -258,7 +262,7 @@ def _design(data: dict, where: str) -> Design:
               for name, body in gains.items()]
     table = sample(params, method, samples, seed)
     return Design(scenario, controller, seeds, method, samples, seed, params, table,
-                  _disturbance(sw.get("disturbance", {}), f"{where}: [sweep.disturbance]"))
+                  _disturbance(sw.get("disturbance", {}), f"{where}: [sweep.disturbance]"), mission)
 
 
 def _disturbance(body, where) -> dict:

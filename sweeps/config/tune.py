@@ -22,13 +22,13 @@ DEFAULTS = {
     "eps_theta": 1e8, "patience": 15, "time_limit": None, "holdout": 64, "baselines": "",
     "budget_factor": 5.0, "population": 16, "pareto": 0, "uncertainty": None, "current_model": "fossen",
     "control_dt": None, "substeps": None, "delay": None, "sensors": None, "starts": 1, "start_spread": 0.5,
-    "adjoint_clip": None,
+    "adjoint_clip": None, "mission": None,
 }
 
 
 def resolve(args) -> dict:
     """The run's settings: defaults < [tune] of --config < flags; validated (UsageError)."""
-    cfg, gain_opts = dict(DEFAULTS), {}
+    cfg, gain_opts, tune = dict(DEFAULTS), {}, {}
     if args.config:
         data = read_toml(args.config, "tune")
         tune = data.get("tune", {})
@@ -74,6 +74,8 @@ def resolve(args) -> dict:
         raise UsageError(f"--current-model must be one of {', '.join(CURRENT_MODELS)}, got {cfg['current_model']!r}")
     cfg["weights"] = parse_weights(cfg["weights"])
     cfg["scenarios"] = [s.strip() for s in str(cfg["scenario"]).split(",") if s.strip()]
+    from .mission_args import tune_missions
+    tune_missions(cfg, getattr(args, "scenario", None) is not None or "scenario" in tune)   # --mission files
     cfg["free"] = None if not cfg["free"] else [s.strip() for s in str(cfg["free"]).split(",") if s.strip()]
     cfg["baselines"] = [s.strip() for s in str(cfg["baselines"] or "").split(",") if s.strip()]
     from tuning.baselines import METHODS

@@ -124,7 +124,8 @@ def build(model, scenario: str, controller: str, gains_file=None, duration=None,
     from uvms_jax import ik, scenarios
     from uvms_jax.controllers import common
     entry = resolve(controller) if isinstance(controller, str) else controller
-    if scenario not in SCENARIOS:
+    ready = None if isinstance(scenario, str) else scenario     # a ready Scenario: a --mission file's
+    if ready is None and scenario not in SCENARIOS:
         raise UsageError(f"unknown scenario {scenario!r} (choose from {', '.join(SCENARIOS)})")
     dtype = dtype or jnp.zeros(()).dtype
     model = u.cast(model, dtype)
@@ -134,7 +135,11 @@ def build(model, scenario: str, controller: str, gains_file=None, duration=None,
     if current_model is not None:
         overrides["current_model"] = current_model
     try:
-        scn = scenarios.make(scenario, dtype=dtype, **overrides)
+        if ready is not None:
+            from ..config.mission_args import with_overrides
+            scn, scenario = with_overrides(ready, n, dtype, **overrides), ready.name
+        else:
+            scn = scenarios.make(scenario, dtype=dtype, **overrides)
     except ValueError as e:
         raise UsageError(str(e)) from None
     if scn.dt > scn.duration:
