@@ -335,7 +335,7 @@ BAD = [
 def test_bad_mission_files_exit_2_with_one_line(capsys, tmp_path, monkeypatch, text, needle):
     (tmp_path / "nan.csv").write_text("t,x,y,z\n0,0,0,0\n1,nan,0,0\n")
     (tmp_path / "back.csv").write_text("t,x,y,z\n0,0,0,0\n1,1,0,0\n1,2,0,0\n")
-    (tmp_path / "m.toml").write_text(text)
+    (tmp_path / "m.toml").write_text(text if "[mission]" in text else "[mission]\nname = \"bad\"\n" + text)
     from sweeps.engine import mission as engine
     monkeypatch.setattr(engine, "build", lambda *a, **k: pytest.fail("compiled"))   # fails before build
     rc, _, err = run(capsys, "simulate", "--mission", str(tmp_path / "m.toml"), "--model", MODEL,

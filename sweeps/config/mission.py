@@ -355,6 +355,11 @@ def parse_text(text: str, where: str = "mission", base: str = ".") -> MissionFil
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise UsageError(f"{where}: malformed TOML ({e})") from None
+    return parse_data(data, where, base)
+
+
+def parse_data(data: dict, where: str = "mission", base: str = ".") -> MissionFile:
+    """A MissionFile from a parsed mission TOML (`base`: the directory a CSV path is relative to)."""
     for k in data:
         if k not in TOP:
             close = difflib.get_close_matches(k, TOP, n=1, cutoff=0.5)
@@ -395,16 +400,12 @@ def parse_text(text: str, where: str = "mission", base: str = ".") -> MissionFil
 _LOADED: dict = {}
 
 
-def load(path) -> MissionFile:
-    """The MissionFile of a mission TOML (parsed once per file version in the process)."""
+def load(path, flag: str = "--mission") -> MissionFile:
+    """The MissionFile of a mission TOML given to `flag` (read by `files.read_toml`: a missing,
+    binary or other-kind file is refused there; parsed once per file version in the process)."""
+    from .files import read_toml
     p = Path(path)
-    try:
-        st = p.stat()
-        key = (str(p.resolve()), st.st_mtime_ns, st.st_size)
-        if key not in _LOADED:
-            _LOADED[key] = parse_text(p.read_text(), str(path), str(p.resolve().parent))
-    except FileNotFoundError:
-        raise UsageError(f"{path}: no such mission file") from None
-    except (IsADirectoryError, PermissionError, UnicodeDecodeError) as e:
-        raise UsageError(f"{path}: cannot read the mission file ({type(e).__name__})") from None
+    key = (str(p.resolve()), *((p.stat().st_mtime_ns, p.stat().st_size) if p.is_file() else ()))
+    if key not in _LOADED or len(key) == 1:
+        _LOADED[key] = parse_data(read_toml(path, "mission", flag), str(path), str(p.resolve().parent))
     return _LOADED[key]
