@@ -13,7 +13,7 @@ from .urdf_export import export_urdf
 from .dynamics import bias_forces, forward_dynamics, inverse_dynamics, mass_matrix
 from .actuators import saturate, saturate_smooth
 from .integrators import euler_step, rk2_step, rk4_step, state_derivative, step
-from . import controllers, ik, kinematics, metrics, scenarios
+from . import controllers, frames, ik, kinematics, metrics, missions, paths, scenarios
 from .rollout import Planner, Trajectory, simulate
 
 __version__ = "0.1.0"
