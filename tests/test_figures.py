@@ -243,6 +243,9 @@ def test_sweep_scatter_log_ticks_do_not_overlap():
     assert name == "scatter_loss.png"
     check_all(fig)
     assert fig.axes[0].get_xscale() == "log"
+    i = np.argmin(res["loss_mean"])                                     # the best set starred
+    assert [(ln.get_xdata()[0], ln.get_ydata()[0]) for ln in fig.axes[0].get_lines()] == \
+        [(res["K_s"][i], res["loss_mean"][i])] and "best" in fig.axes[0].get_title()
 
 
 def test_sweep_heat_map_has_colorbar():
@@ -260,6 +263,22 @@ def test_sweep_heat_map_has_colorbar():
              for t, x in zip(ax.xaxis.get_ticklabels(minor=minor), ax.xaxis.get_ticklocs(minor=minor))
              if t.get_text() and lo <= x <= hi]
     assert len(shown) >= 3 and all(float(x) > 0 for x in shown), shown
+
+
+def test_sweep_heat_map_marks_the_best_cell_and_the_grid():
+    """A marker on the cell of the lowest loss_mean (named in the title), cell edges drawn."""
+    xs, ys = np.geomspace(500, 8000, 5), np.array([0.0, 0.1, 0.2])
+    X, Y = np.meshgrid(xs, ys)
+    L = (np.log(X) - np.log(2000)) ** 2 + (Y - 0.1) ** 2
+    res = {"K_s": X.ravel(), "beta": Y.ravel(), "loss_mean": L.ravel()}
+    fig, _ = plots.sweep_fig(res, _design("grid", [("K_s", "log"), ("beta", "linear")]))
+    check_all(fig)
+    ax = _plain(fig)[0]
+    marks = [(ln.get_xdata()[0], ln.get_ydata()[0]) for ln in ax.get_lines() if ln.get_marker() not in ("", "None")]
+    assert marks == [(xs[2], 0.1)]
+    assert "best" in ax.get_title() and "K_s=2000" in ax.get_title()
+    mesh = ax.collections[0]
+    assert mesh.get_linewidth()[0] > 0 and mesh.get_edgecolor().shape[0] == 1
 
 
 def test_parallel_coordinates_thin_lines_and_colorbar():
@@ -281,8 +300,18 @@ def test_best_sets_one_unit_per_axes_and_legend_outside():
     best = np.argsort(res["loss_mean"])[:plots.BEST_K]
     fig = plots.best_sets_fig(res, d, best)
     check_all(fig)
-    assert [_units(a.get_ylabel()) for a in _plain(fig)] == [["m s"], ["rad s"]]
+    assert [_units(a.get_ylabel()) for a in _plain(fig)] == [["m s"]] * 3 + [["rad s"]] * 3
     assert len(_legends(fig)) == 1 and len(_legends(fig)[0].get_texts()) == plots.BEST_K
+
+
+def test_best_sets_bars_from_zero_on_linear_axes():
+    """Bar heights compare as ratios: every axes linear from 0, its bars the sets' J means."""
+    res, d = _sweep_results()
+    best = np.argsort(res["loss_mean"])[:plots.BEST_K]
+    fig = plots.best_sets_fig(res, d, best)
+    for j, a in enumerate(_plain(fig)):
+        assert a.get_yscale() == "linear" and a.get_ylim()[0] == 0
+        np.testing.assert_allclose([p.get_height() for p in a.patches], res[f"J{j + 1}_mean"][best])
 
 
 def test_sweep_writers_read_results_csv(tmp_path, saved):
@@ -309,7 +338,7 @@ def _visible_points(ax):
 def test_one_step_tune_history_is_visible():
     fig = plots.loss_fig(HISTORY_1)
     check_all(fig)
-    assert _visible_points(fig.axes[0]) == 3
+    assert [_visible_points(a) for a in fig.axes] == [1, 1, 1]
     fig = plots.margins_fig(HISTORY_1)
     check_all(fig)
     assert len(_plain(fig)) == 4 and all(_visible_points(a) >= 1 for a in _plain(fig))
@@ -320,10 +349,30 @@ def test_tune_history_writes_the_files(tmp_path, saved):
     assert not list(tmp_path.iterdir())
     plots.tune_history(tmp_path, HISTORY_1, False)
     assert [p.name for p in tmp_path.iterdir()] == ["loss.png"]
-    assert _visible_points(saved["loss.png"].axes[0]) == 3              # one step: three points
+    assert sum(_visible_points(a) for a in saved["loss.png"].axes) == 3     # one step: three points
     hist = [{**HISTORY_1[0], "step": k, "loss": 2.0 / (k + 1)} for k in range(5)]
     plots.tune_history(tmp_path, hist, True)
     assert (tmp_path / "margins.png").stat().st_size > 1000
+
+
+def test_loss_axes_bracket_their_data():
+    """A fall from 17 to 11.8 with no penalty: the loss and the J terms each on their own
+    linear axes limited to the data (not 1e-3..10 of a symlog shared with a zero penalty)."""
+    hist = [{**HISTORY_1[0], "step": k, "loss": v, "tracking": v, "penalty": 0.0}
+            for k, v in enumerate(np.linspace(17.0, 11.8, 8))]
+    fig = plots.loss_fig(hist)
+    check_all(fig)
+    for a in fig.axes[:2]:
+        lo, hi = a.get_ylim()
+        assert a.get_yscale() == "linear" and 11.8 - 0.6 < lo < 11.8 and 17.0 < hi < 17.0 + 0.6, (lo, hi)
+        assert len(a.get_lines()) == 1
+    assert "penalty" in fig.axes[2].get_ylabel()
+
+
+def test_margins_title_says_every_step():
+    fig = plots.margins_fig([{**HISTORY_1[0], "step": k} for k in range(3)])
+    title = fig._suptitle.get_text()
+    assert "tuned gains" not in title and "each step" in title
 
 
 def test_baselines_ticks_markers_legend(tmp_path, saved):
@@ -365,14 +414,40 @@ def test_pareto_ticks_units_legend(tmp_path, saved):
 
 # --- uvms montecarlo ----------------------------------------------------------------------
 
+def _mc_rows(ctrls, sets=(None,)):
+    return [{"controller": c, "diverged": "true" if i == 0 else "false", "loss": str(rng.random()),
+             "J3": str(rng.random()), "J7": str(rng.random()), "J8": str(2e4 * rng.random()),
+             **({} if g is None else {"gains": g})} for c in ctrls for g in sets for i in range(8)]
+
+
 def test_boxplots_units(tmp_path, saved):
     ctrls = ["proposed", "smc"]
-    rows = [{"controller": c, "diverged": "true" if i == 0 else "false", "loss": str(rng.random()),
-             "J3": str(rng.random()), "J7": str(rng.random()), "J8": str(2e4 * rng.random())}
-            for c in ctrls for i in range(8)]
-    plots.montecarlo_boxplots(tmp_path, rows, ctrls)
+    plots.montecarlo_boxplots(tmp_path, _mc_rows(ctrls), ctrls)
     assert (tmp_path / "boxplots.png").stat().st_size > 1000
     fig = saved["boxplots.png"]
     check_all(fig)
     assert [_units(a.get_ylabel()) for a in _plain(fig)] == [[], ["m s"], ["m"], ["N s"]]
     assert [t.get_text() for t in fig.axes[0].get_xticklabels()] == ctrls
+
+
+def _flat_lines(ax):
+    """The horizontal lines across the whole axes (axhline)."""
+    return [ln for ln in ax.get_lines() if list(ln.get_xdata()) == [0, 1] and len(set(ln.get_ydata())) == 1]
+
+
+def test_boxplots_failure_threshold_and_gain_sets_side_by_side():
+    """The J7 axes draws the failure threshold (J7 > 2 m) as a horizontal line named in the
+    legend; two gain sets put two boxes per controller side by side, one colour per set."""
+    ctrls, sets = ["proposed", "smc"], ["paper", "stiff"]
+    fig = plots.boxplots_fig(_mc_rows(ctrls, sets), ctrls, {"J7": 2.0}, sets)
+    check_all(fig)
+    axes = _plain(fig)
+    assert [ln.get_ydata()[0] for ln in _flat_lines(axes[2])] == [2.0] and axes[2].get_ylim()[1] > 2.0
+    assert not [ln for a in axes[:2] + axes[3:] for ln in _flat_lines(a)]
+    texts = [t.get_text() for t in _legends(fig)[0].get_texts()]
+    assert texts == ["gains paper", "gains stiff", "failure threshold: J7 > 2 m"]
+    for a in axes:
+        assert len(a.patches) == 4 and len({tuple(p.get_facecolor()) for p in a.patches}) == 2
+        centres = sorted(p.get_path().vertices[:, 0].mean() for p in a.patches)
+        assert np.all(np.diff(centres) > 0.1)
+        assert [t.get_text() for t in a.get_xticklabels()] == ctrls

@@ -31,6 +31,7 @@ def sweep_fig(res, design):
     p = design.params
     loss = res["loss_mean"]
     fig, ax = plt.subplots(figsize=(6, 4.5), layout="constrained")
+    best = ""
     if design.method == "grid" and len(p) >= 2:
         xs, ys = np.unique(res[p[0].column]), np.unique(res[p[1].column])
         Z = np.full((ys.size, xs.size), np.nan)
@@ -39,8 +40,15 @@ def sweep_fig(res, design):
             if np.isfinite(l):
                 Z[i, j] = l if np.isnan(Z[i, j]) else min(Z[i, j], l)
         mesh = ax.pcolormesh(_edges(xs, p[0].scale == "log"), _edges(ys, p[1].scale == "log"),
-                             np.ma.masked_invalid(Z), shading="flat")
+                             np.ma.masked_invalid(Z), shading="flat", edgecolors="white", linewidth=0.8)
         fig.colorbar(mesh, ax=ax, label="loss_mean (J1+...+J6)" + (" (min over others)" if len(p) > 2 else ""))
+        if np.isfinite(Z).any():
+            i, j = np.unravel_index(np.nanargmin(Z), Z.shape)
+            ax.plot(xs[j], ys[i], "*", ms=16, color="white", mec="black", mew=1.0)
+            best = _best(Z[i, j], [(p[0].column, xs[j]), (p[1].column, ys[i])])
+        if np.isnan(Z).any():
+            ax.set_facecolor("0.8")
+            best += "; grey: every seed diverged"
         ax.set_ylabel(p[1].column)
         if p[1].scale == "log":
             ax.set_yscale("log")
@@ -48,6 +56,10 @@ def sweep_fig(res, design):
         name = "heatmap_loss.png"
     else:
         ax.scatter(res[p[0].column], loss, s=12)
+        if np.isfinite(loss).any():
+            i = np.nanargmin(loss)
+            ax.plot(res[p[0].column][i], loss[i], "*", ms=14, color="C3", mec="black", mew=0.8)
+            best = _best(loss[i], [(q.column, res[q.column][i]) for q in p])
         ax.set_ylabel("loss_mean (J1+...+J6)")
         ax.grid(alpha=0.3)
         name = "scatter_loss.png"
@@ -55,8 +67,13 @@ def sweep_fig(res, design):
     if p[0].scale == "log":
         ax.set_xscale("log")
         _log_ticks(ax, "x")
-    ax.set_title(f"sweep {design.scenario} / {design.controller}")
+    ax.set_title(f"sweep {design.scenario} / {design.controller}" + best, fontsize=10)
     return fig, name
+
+
+def _best(loss, at) -> str:
+    """The title line naming the best set: its loss_mean and its parameter values."""
+    return f"\n★ best: loss_mean {loss:.4g} at " + ", ".join(f"{c}={v:.4g}" for c, v in at)
 
 
 def sweep_figure(out, design) -> str:
@@ -109,27 +126,30 @@ def parallel_coordinates_fig(res, design, highlight=HIGHLIGHT_K):
     return fig
 
 
+J_LABELS = ["J1 = ∫|e_x| dt [m s]", "J2 = ∫|e_y| dt [m s]", "J3 = ∫|e_z| dt [m s]",
+            "J4 = ∫|e_φ| dt [rad s]", "J5 = ∫|e_θ| dt [rad s]", "J6 = ∫|e_ψ| dt [rad s]"]
+
+
 def best_sets_fig(res, design, best):
-    """The J1..J6 means of the best sets (indices best (k,), best first) as grouped bars on
-    two axes, one unit each: J1..J3 = ∫|e_x,y,z| dt [m s], J4..J6 = ∫|e_φ,θ,ψ| dt [rad s];
-    one figure legend (the sets' values) outside on the right."""
+    """The J1..J6 means of the best sets (indices best (k,), best first): one axes per J,
+    a bar per set on a linear axis from 0 (bar heights compare as ratios), sets in rank
+    order and colour; one figure legend (the sets' values) outside on the right."""
     plt = _plt()
     p = design.params
-    fig, axs = plt.subplots(1, 2, figsize=(12, 4), layout="constrained")
-    width = 0.8 / len(best)
-    for ax, js, unit in zip(axs, [(1, 2, 3), (4, 5, 6)], ["m s", "rad s"]):
+    fig, axs = plt.subplots(2, 3, figsize=(13, 5.5), layout="constrained")
+    ranks = np.arange(len(best))
+    for j, (ax, lab) in enumerate(zip(axs.ravel(), J_LABELS)):
         for k, i in enumerate(best):
             label = f"#{k + 1}: " + ", ".join(f"{q.column}={res[q.column][i]:.4g}" for q in p)
-            ax.bar(np.arange(3) + k * width, [res[f"J{j}_mean"][i] for j in js], width, label=label, color=f"C{k % 10}")
-        ax.set_xticks(np.arange(3) + 0.4 - width / 2)
-        ax.set_xticklabels([f"J{j}" for j in js])
-        ax.set_yscale("log")
-        _log_ticks(ax, "y")
-        ax.set_xlabel("performance index (mean over seeds)")
-        ax.set_ylabel(f"J{js[0]}..J{js[-1]} [{unit}]")
+            ax.bar(k, res[f"J{j + 1}_mean"][i], 0.8, label=label, color=f"C{k % 10}")
+        ax.set_ylim(bottom=0)
+        ax.set_xticks(ranks, [f"#{k + 1}" for k in ranks], fontsize=8)
+        ax.set_xlabel("set, by rank", fontsize=8)
+        ax.set_ylabel(lab, fontsize=8)
         ax.grid(alpha=0.3, axis="y")
-    fig.legend(*axs[0].get_legend_handles_labels(), loc="outside right center", fontsize=7)
-    fig.suptitle(f"best {len(best)} sets by loss_mean: sweep {design.scenario} / {design.controller}")
+    fig.legend(*axs[0, 0].get_legend_handles_labels(), loc="outside right center", fontsize=7)
+    fig.suptitle(f"J1..J6 (mean over seeds) of the best {len(best)} sets by loss_mean: "
+                 f"sweep {design.scenario} / {design.controller}")
     return fig
 
 

@@ -19,27 +19,44 @@ def non_dominated(rows):
                                        and (o["tracking"] < r["tracking"] or o["J8"] < r["J8"]) for o in rows)]
 
 
+def _scale_to_data(ax, v):
+    """A log y axis where the finite values are positive and span more than a decade, else
+    linear; either way limited to the data (matplotlib's 5 % margins), never to 0 or a floor."""
+    v = np.asarray(v, float)
+    v = v[np.isfinite(v)]
+    if v.size and v.min() > 0 and v.max() > 10 * v.min():
+        ax.set_yscale("log")
+        _log_ticks(ax, "y")
+
+
+LOSS_PANELS = [("loss", "loss"), ("tracking", "J terms"), ("penalty", "stability penalty")]
+
+
 def loss_fig(history):
-    """Tuning loss, its J terms and stability penalty against the step, lines with markers
-    (one step shows as points); history: list of dicts with step, loss, tracking, penalty."""
+    """The tuning loss, its J terms and its stability penalty against the step, one axes each
+    with its own limits (a fall from 17 to 12 fills its axes; the loss line never hides the
+    J terms'), lines with markers (one step shows as points); history: list of dicts with
+    step, loss, tracking, penalty."""
     plt = _plt()
     k = [h["step"] for h in history]
-    fig, ax = plt.subplots(figsize=(6, 3.5), layout="constrained")
+    fig, axs = plt.subplots(3, 1, figsize=(6, 5.5), sharex=True, layout="constrained")
     ms = 4 if len(k) < 50 else 0
-    ax.plot(k, [h["loss"] for h in history], "-o", ms=ms, label="loss")
-    ax.plot(k, [h["tracking"] for h in history], "--s", ms=ms, label="J terms")
-    ax.plot(k, [h["penalty"] for h in history], ":^", ms=ms, label="stability penalty")
-    ax.set_yscale("symlog", linthresh=1e-3)
-    _log_ticks(ax, "y")
-    _step_axis(ax, k)
-    ax.set_ylabel("tuning loss (smooth J)")
-    _legend_right(ax)
+    for n, (ax, (key, name), style) in enumerate(zip(axs, LOSS_PANELS, ("-o", "--s", ":^"))):
+        v = [h[key] for h in history]
+        ax.plot(k, v, style, ms=ms, color=f"C{n}")
+        ax.set_ylabel(name)
+        _scale_to_data(ax, v)
+        _step_axis(ax, k)
+    for ax in axs[:-1]:
+        ax.set_xlabel("")
+    fig.suptitle("tuning loss = J terms + stability penalty (smooth J, normalised)", fontsize=10)
     return fig
 
 
 def margins_fig(history):
-    """The stability margins m_1, m_2, m_3 and r* against the step, one axes each, markers
-    (one step shows); log scale where all positive, else a zero line; history as loss_fig."""
+    """The stability margins m_1, m_2, m_3 and r* of each step's gains against the step, one
+    axes each, markers (one step shows); log scale where all positive, else a zero line;
+    history as loss_fig."""
     plt = _plt()
     k = [h["step"] for h in history]
     fig, axs = plt.subplots(1, 4, figsize=(12, 3), layout="constrained")
@@ -48,12 +65,14 @@ def margins_fig(history):
         ax.plot(k, v, "-o", ms=4 if len(k) < 50 else 0)
         if np.any(np.isfinite(v)) and np.all(v[np.isfinite(v)] > 0):
             ax.set_yscale("log")
+            _log_ticks(ax, "y")
         else:                                                          # zero or violated margins
             ax.axhline(0.0, color="0.5", lw=0.8)
         ax.set_title(lab.split(" = ")[0].split(" (")[0])
         ax.set_ylabel(lab, fontsize=8)
         _step_axis(ax, k)
-    fig.suptitle("stability margins of the tuned gains (eqs. 15-17)")
+    fig.suptitle("stability margins of the gains at each step (eqs. 15-17; the condition holds while "
+                 "m_1, m_2, m_3 > 0)")
     return fig
 
 
