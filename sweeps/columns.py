@@ -35,7 +35,7 @@ UNITS = {
     "theta_drift": "1 (restoring-wrench error of Θ̂_g over the true one; > 1 drifted: uvms_jax.health)",
     "theta_drifted": "true/false",
     "diverged": "true/false", "settled": "true/false", "failed": "true/false",
-    "sample": "index", "controller": "name", "scenario": "name", "seed": "index",
+    "sample": "index", "controller": "name", "gains": "name (of the gains file)", "scenario": "name", "seed": "index",
     "com_shift_x": "m", "com_shift_y": "m", "com_shift_z": "m",
     "cob_shift_x": "m", "cob_shift_y": "m", "cob_shift_z": "m", "payload": "kg",
     "mass_scale": "1 (factor)", "added_mass_scale": "1 (factor)", "damping_scale": "1 (factor)",

@@ -1,6 +1,8 @@
 """`uvms montecarlo`: draws, perturbed models, outputs and bad input."""
 
 import json
+import re
+import shutil
 from pathlib import Path
 
 import jax.numpy as jnp
@@ -88,6 +90,79 @@ def test_montecarlo_two_controllers_same_draws(capsys, two_controllers, tmp_path
     rc, _, _ = run(capsys, "montecarlo", *MC_FLAGS, "--controllers", "proposed,smc", "--out", str(tmp_path / "again"))
     assert rc == 0
     assert (tmp_path / "again" / "samples.csv").read_text() == (two_controllers / "samples.csv").read_text()
+
+
+@pytest.fixture(scope="module")
+def two_gain_sets(tmp_path_factory, two_controllers):
+    """The fixture's controllers under two gain files: paper.toml (the paper's gains, as the
+    fixture runs) and stiff.toml; chunks of 1 sample x 2 sets = the fixture's 2 lanes, so its
+    compiled program serves."""
+    d = tmp_path_factory.mktemp("mc-gains")
+    (d / "paper.toml").write_text("[proposed]\nK_s = 2000\n")
+    (d / "stiff.toml").write_text("[proposed]\nK_s = 4000\n[smc]\nK6 = [1, 1, 1, 2, 2, 2]\n")
+    flags = [*MC_FLAGS, "--chunk", "1", "--controllers", "proposed,smc",
+             "--gains", f"{d / 'paper.toml'},{d / 'stiff.toml'}"]
+    assert main(["montecarlo", *flags, "--out", str(d / "run")]) == 0
+    return d, flags
+
+
+def test_gain_sets_share_the_draws(capsys, two_controllers, two_gain_sets):
+    """--gains A,B: a row per sample, controller and gain set (column gains, the files'
+    stems); the same draws for every set, the paper's set gives the single run's J; by_gains
+    in summary.json; a run cut mid-sample resumes to the same file."""
+    d, flags = two_gain_sets
+    header, rows = _rows(d / "run" / "samples.csv")
+    _, single = _rows(two_controllers / "samples.csv")
+    assert header[:3] == ["sample", "controller", "gains"] and len(rows) == 2 * 3 * 2
+    assert [(r["controller"], r["sample"], r["gains"]) for r in rows] == [
+        (c, str(i), g) for c in ("proposed", "smc") for i in range(3) for g in ("paper", "stiff")]
+    by_set = {g: [r for r in rows if r["gains"] == g] for g in ("paper", "stiff")}
+    assert [[r[k] for k in VALUES] for r in by_set["paper"]] == [[r[k] for k in VALUES] for r in by_set["stiff"]] \
+        == [[r[k] for k in VALUES] for r in single]
+    J = [f"J{i}" for i in range(1, 9)]
+    np.testing.assert_allclose([[float(r[j]) for j in J] for r in by_set["paper"]],
+                               [[float(r[j]) for j in J] for r in single], rtol=1e-12)
+    for c in ("proposed", "smc"):
+        assert [r["J1"] for r in by_set["stiff"] if r["controller"] == c] != \
+            [r["J1"] for r in single if r["controller"] == c]
+    s = json.loads((d / "run" / "summary.json").read_text())
+    ref = json.loads((two_controllers / "summary.json").read_text())
+    assert set(s["by_gains"]) == {"paper", "stiff"} and s["gains"] == "paper"
+    for g, body in s["by_gains"].items():
+        assert set(body) == set(ref) and set(body["by_controller"]) == {"proposed", "smc"}
+    assert s["by_gains"]["paper"]["loss"] == pytest.approx(ref["loss"], rel=1e-12)
+    assert s["by_gains"]["stiff"]["loss"] != pytest.approx(ref["loss"], rel=1e-6)
+    # cut after 3 rows (sample 1 under paper only) and half a row: the rerun completes it
+    part = d / "part"
+    lines = (d / "run" / "samples.csv").read_text().splitlines(keepends=True)
+    shutil.copytree(d / "run", part, ignore=shutil.ignore_patterns(".lock"))
+    (part / "samples.csv").write_text("".join(lines[:4]) + lines[4][:10])
+    rc, out, _ = run(capsys, "montecarlo", *[f for f in flags if f != "--quiet"], "--out", str(part))
+    assert rc == 0 and (part / "samples.csv").read_text() == "".join(lines)
+    # the console names the failure criterion and rounds its numbers
+    assert "(0/3 diverged or J7 > 2 m)" in out and "smc / stiff: failure rate" in out, out
+    assert not re.search(r"\d\.\d{6}", out), out
+
+
+@pytest.mark.parametrize("files, needle", [
+    ("{a},", "--gains: empty element"),
+    ("{a},,{a}", "--gains: empty element"),
+    ("{a},{d}/missing.toml", "missing.toml"),
+    ("{a},{d}/../{dn}/a.toml", "named twice"),
+])
+def test_bad_gains_lists_exit_2(capsys, tmp_path, files, needle):
+    (tmp_path / "a.toml").write_text("[proposed]\nK_s = 2000\n")
+    text = files.format(a=tmp_path / "a.toml", d=tmp_path, dn=tmp_path.name)
+    rc, _, err = run(capsys, "montecarlo", *MC_FLAGS, "--gains", text, "--out", str(tmp_path / "out"))
+    lines = [l for l in err.splitlines() if l.strip()]
+    assert rc == 2 and len(lines) == 1 and needle in lines[0], err
+
+
+def test_gain_set_names_are_stems_unless_they_collide():
+    from sweeps.commands.montecarlo import gain_sets_of
+    assert gain_sets_of(None) == ([None], [""])
+    assert gain_sets_of("x/a.toml, y/b.toml")[1] == ["a", "b"]
+    assert gain_sets_of("x/a.toml,y/a.toml,b.toml")[1] == ["x/a.toml", "y/a.toml", "b"]
 
 
 def test_controller_flag_picks_the_controllers(capsys, two_controllers, tmp_path):

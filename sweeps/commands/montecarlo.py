@@ -4,13 +4,16 @@ The uncertainty spec (`--uncertainty FILE`, docs/formats.md#uncertainty; parsed 
 `sweeps.config.uncertainty`, applied by `uvms_jax.uncertainty.perturb`) names a
 distribution per model quantity and a spread per disturbance quantity; without a file
 the documented default is used. All controllers see the same draws. --controllers (or its
-synonym --controller) names the controllers, comma-separated (default proposed).
+synonym --controller) names the controllers, comma-separated (default proposed);
+--gains A.toml,B.toml compares gain sets: each set a lane beside the others in one
+compiled program, on the same draws.
 
-Writes samples.csv (one row per sample and controller: the drawn values and J1..J8,
-loss, diverged, failed), appended and flushed per chunk of --chunk samples so a rerun
-of the same command resumes; summary.json (the contract layout for the first
-controller, and `by_controller` for all; diverged samples are counted, never averaged)
-and boxplots.png.
+Writes samples.csv (one row per sample, controller and gain set: the drawn values and
+J1..J8, loss, diverged, failed; with several gain sets a `gains` column names the set),
+appended and flushed per chunk of --chunk samples so a rerun of the same command
+resumes; summary.json (the contract layout for the first controller, and `by_controller`
+for all; with several gain sets that of the first set, and `by_gains` {set: the same
+layout}; diverged samples are counted, never averaged) and boxplots.png.
 """
 
 from __future__ import annotations
@@ -18,10 +21,12 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 
 from ..columns import J_NAMES
+from ..config.files import read_toml
 from ..config.models import resolve_model
 from ..config.uncertainty import (DEFAULT_FAILURE, DIST_KEYS, draw_model_values, read_spec, value_cells,
                                   value_columns)
@@ -35,7 +40,8 @@ def add_parser(sub):
     """The `uvms montecarlo` subcommand and its flags."""
     mc = sub.add_parser("montecarlo", help="one gain set under sampled uncertainty: samples.csv, summary.json",
                         formatter_class=argparse.RawDescriptionHelpFormatter,
-                        description="Stress the controllers' gains (the paper's, or --gains FILE) under sampled\n"
+                        description="Stress the controllers' gains (the paper's, or --gains FILE; --gains A.toml,B.toml\n"
+                                    "compares gain sets side by side on the same draws) under sampled\n"
                                     "model errors (mass, added mass, damping, COM/COB, an end-effector payload)\n"
                                     "and disturbances (current amplitude and phase, Gauss-Markov current, sensor\n"
                                     "noise, initial pose), every controller on the same draws. --uncertainty FILE\n"
@@ -47,7 +53,11 @@ def add_parser(sub):
                                "--duration 2 --out runs/example-mc\n"
                                "The same with a BlueROV2-class sensor suite (noise drawn per sample):\n"
                                "  uvms montecarlo --uncertainty docs/examples/uncertainty.toml --scenario S1 "
-                               "--duration 2 --sensors docs/examples/sensors_bluerov2.toml --out runs/example-mc-sensors\n\n"
+                               "--duration 2 --sensors docs/examples/sensors_bluerov2.toml --out runs/example-mc-sensors\n"
+                               "The example gains against those `uvms tune --out runs/tune` wrote, on the same draws\n"
+                               "(samples.csv's gains column names each set: its file's stem, or its path where stems collide):\n"
+                               "  uvms montecarlo --gains docs/examples/gains.toml,runs/tune/gains.toml "
+                               "--scenario S1 --duration 2 --out runs/example-mc-gains\n\n"
                                "Input files (model, gains, uncertainty, sensors): docs/formats.md")
     common(mc)
     mission_flags(mc, controller_help="synonym of --controllers")
@@ -73,6 +83,8 @@ class Study:
     failure: dict             # {J name: threshold}
     controllers: list
     plant: dict = dataclasses.field(default_factory=dict)     # build()'s control_dt, substeps, delay, sensors
+    gain_files: list = dataclasses.field(default_factory=lambda: [None])    # --gains, one per gain set
+    gain_names: list = dataclasses.field(default_factory=lambda: [""])      # the sets' names (gain_sets_of)
 
     @staticmethod
     def from_args(args) -> "Study":
@@ -92,7 +104,10 @@ class Study:
         if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
             raise UsageError(f"--duration must be a positive number, got {args.duration}")
         seed = args.seed if args.seed is not None else int(mc.get("seed", 0))
-        return Study(unc, samples, seed, failure, controllers_of(args, CONTROLLERS), plant_args(args))
+        files, names = gain_sets_of(args.gains)
+        for f in filter(None, files):
+            read_toml(f, "gains")           # a missing or bad file exits here, before any work
+        return Study(unc, samples, seed, failure, controllers_of(args, CONTROLLERS), plant_args(args), files, names)
 
     def resolved(self, args, model, plant=None) -> dict:
         return {**(plant or {}), "scenario": args.scenario, "controllers": self.controllers, "gains": args.gains,
@@ -121,38 +136,41 @@ def run(args) -> int:
     say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
     with Store.open(process_out(out), "montecarlo") as store:
         dtype = jnp.float64 if args.x64 else jnp.float32
-        base = resolve_model(args)
+        base = resolve_model(argparse.Namespace(**{**vars(args), "gains": None}))   # gain files: gain_sets_of
         values = draw_model_values(study.unc, study.samples, np.random.default_rng(study.seed))
         spec = scenarios.DisturbanceSpec(**{k: study.unc[k][1]["value"] for k in DIST_KEYS if k in study.unc})
         scn = scenario_of(args, dtype)                          # --scenario's name or --mission's Scenario
-        missions = {c: build(base, scn, c, args.gains, args.duration, dtype, args.current_model,
-                             **study.plant) for c in CONTROLLERS}
+        sets = [{c: build(base, scn, c, f, args.duration, dtype, args.current_model, **study.plant)
+                 for c in CONTROLLERS} for f in study.gain_files]
+        missions, multi = sets[0], len(sets) > 1
         plant = plant_info(missions[study.controllers[0]])
         actuators = health.actuator_names(missions[study.controllers[0]].model)
         flags = ["settled"] + sat_columns(actuators) + TAIL             # health_cells' keys
-        header = ["sample", "controller"] + value_columns(values) + J_NAMES + ["loss", "diverged", "failed"] + flags
+        header = ["sample", "controller"] + ["gains"] * multi + value_columns(values) + J_NAMES + ["loss", "diverged", "failed"] + flags
         store.resolved = study.resolved(args, base, plant)
         done = store.table("samples.csv", header)
-        gains = {c: as_tables({c: missions[c].gains.vehicle, "joints": missions[c].gains.joints})
-                 for c in study.controllers}
+        gains = [{c: as_tables({c: m[c].gains.vehicle, "joints": m[c].gains.joints}) for c in study.controllers}
+                 for m in sets]
+        gains = dict(zip(study.gain_names, gains)) if multi else gains[0]
         manifest = {**model_info(args, base), "gains": gains, "chunk": args.chunk,
                     "settle_tolerance": settle_tolerance(), **plant, **_mission(args),
                     **run_info(args), "complete": False}
         store.write_manifest(manifest)
         write_units(store.path, {"samples.csv": header})
         steps = int(missions[study.controllers[0]].scenario.steps)
-        say(f"uvms montecarlo: {study.samples} samples x {', '.join(study.controllers)} on {args.scenario}"
+        say(f"uvms montecarlo: {study.samples} samples x {', '.join(study.controllers)}"
+            + (f" x gains {', '.join(study.gain_names)}" if multi else "") + f" on {args.scenario}"
             + (f"; resuming after row {done}" if done else "") + "; compiling (or loading from the cache) ...")
-        for c, lo, hi, (J, div, h) in engine.chunks(study, missions, values, spec, min(args.chunk, study.samples),
-                                              done, dtype):
+        for c, sample, gset, J, div, h in engine.chunks(study, sets, values, spec, min(args.chunk, study.samples),
+                                                        done, dtype):
             _, failed, loss = engine.summarise(J, div, study.failure)
             rows = []
-            for i in range(hi - lo):
+            for i, (n, g) in enumerate(zip(sample.tolist(), gset.tolist())):
                 hc = health_cells(h[i], div[i], steps, actuators)
-                rows.append([lo + i, c] + value_cells(values, lo + i) + list(J[i])
+                rows.append([n, c] + [study.gain_names[g]] * multi + value_cells(values, n) + list(J[i])
                             + [float(loss[i]), bool(div[i]), bool(failed[i])] + [hc[k] for k in flags])
             store.append("samples.csv", rows)
-            say(f"  {c}: samples {hi}/{study.samples}")
+            say(f"  {c}: samples {sample[-1] + 1}/{study.samples}")
         _finish(store, study, manifest, say)
     return 0
 
@@ -163,22 +181,50 @@ def _finish(store, study, manifest, say):
     from ..store import read_csv
     out = store.path
     rows = read_csv(out / "samples.csv")
-    by_ctrl = {}
-    for c in study.controllers:
-        sel = [r for r in rows if r["controller"] == c]
-        J = np.array([[float(r[n]) for n in J_NAMES] for r in sel])
-        div = np.array([r["diverged"] == "true" for r in sel])
-        by_ctrl[c], _, _ = engine.summarise(J, div, study.failure)
-        by_ctrl[c]["settled"] = int(sum(r["settled"] == "true" for r in sel))
-        s_ = by_ctrl[c]
-        say(f"  {c}: failure rate {s_['failure_rate']:.3f}, diverged {s_['diverged']}/{study.samples}, "
-            f"settled {s_['settled']}/{study.samples}, loss q50 {s_['loss']['q50']}, J7 q95 {s_['J7']['q95']}")
-    c0 = study.controllers[0]
-    write_json(out / "summary.json", {**by_ctrl[c0], "controller": c0, "by_controller": by_ctrl})
+    multi, c0, N = len(study.gain_names) > 1, study.controllers[0], study.samples
+    why = engine.criterion(study.failure)
+    by_gains = {}
+    for g in study.gain_names:
+        by_ctrl = {}
+        for c in study.controllers:
+            sel = [r for r in rows if r["controller"] == c and (not multi or r["gains"] == g)]
+            J = np.array([[float(r[n]) for n in J_NAMES] for r in sel])
+            div = np.array([r["diverged"] == "true" for r in sel])
+            by_ctrl[c], _, _ = engine.summarise(J, div, study.failure)
+            by_ctrl[c]["settled"] = int(sum(r["settled"] == "true" for r in sel))
+            s_ = by_ctrl[c]
+            say(f"  {c}{f' / {g}' if multi else ''}: failure rate {s_['failure_rate']:.3g} "
+                f"({round(s_['failure_rate'] * N)}/{N} {why}), diverged {s_['diverged']}/{N}, "
+                f"settled {s_['settled']}/{N}, loss q50 {_g(s_['loss']['q50'])}, J7 q95 {_g(s_['J7']['q95'])} m")
+        by_gains[g] = {**by_ctrl[c0], "controller": c0, "by_controller": by_ctrl}
+    first = by_gains[study.gain_names[0]]
+    write_json(out / "summary.json", {**first, "gains": study.gain_names[0], "by_gains": by_gains} if multi else first)
     manifest["complete"] = True
     store.write_manifest(manifest)
-    _boxplots(out, rows, study.controllers)
+    _boxplots(out, rows, study.controllers, study.failure, study.gain_names if multi else None)
     say(f"wrote {out}/samples.csv, summary.json, boxplots.png")
+
+
+def _g(x):
+    """A statistic for the console: 4 significant digits, or n/a (every sample diverged)."""
+    return "n/a" if x is None else f"{x:.4g}"
+
+
+def gain_sets_of(text):
+    """(gain files, names) of --gains FILE[,FILE...]: the files in order, each named by its
+    stem, or by its path where two stems collide; ([None], [""]) without --gains. An empty
+    element or a file named twice is a UsageError."""
+    if text is None:
+        return [None], [""]
+    files = [f.strip() for f in text.split(",")]
+    if not all(files):
+        raise UsageError(f"--gains: empty element in {text!r} (expected FILE or FILE,FILE,...)")
+    real = [Path(f).resolve() for f in files]
+    for f, r in zip(files, real):
+        if real.count(r) > 1:
+            raise UsageError(f"--gains: {f} is named twice ({text})")
+    stems = [Path(f).stem for f in files]
+    return files, [f if stems.count(st) > 1 else st for f, st in zip(files, stems)]
 
 
 def controllers_of(args, known):
