@@ -54,10 +54,8 @@ def add_parser(sub):
                                "The same with a BlueROV2-class sensor suite (noise drawn per sample):\n"
                                "  uvms montecarlo --uncertainty docs/examples/uncertainty.toml --scenario S1 "
                                "--duration 2 --sensors docs/examples/sensors_bluerov2.toml --out runs/example-mc-sensors\n"
-                               "The example gains against those `uvms tune --out runs/tune` wrote, on the same draws\n"
-                               "(samples.csv's gains column names each set: its file's stem, or its path where stems collide):\n"
-                               "  uvms montecarlo --gains docs/examples/gains.toml,runs/tune/gains.toml "
-                               "--scenario S1 --duration 2 --out runs/example-mc-gains\n\n"
+                               "Several gain sets on the same draws: add --gains A.toml,B.toml (samples.csv's gains\n"
+                               "column names each set: its file's stem, or its path where stems collide)\n\n"
                                "Input files (model, gains, uncertainty, sensors): docs/formats.md")
     common(mc)
     mission_flags(mc, controller_help="synonym of --controllers")
