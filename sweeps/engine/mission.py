@@ -38,6 +38,12 @@ class Mission:
     sensors: Any = None       # a `uvms_jax.sensors.Sensors` spec, or None (ideal sensors)
     controller_source: str = "built-in"   # where the controller came from (`config.controllers.Entry`)
     spec: Any = None          # the vehicle controller's GainSpec
+    vehicle: Any = None       # the vehicle controller (a `uvms_jax.controllers.Controller`)
+
+    @property
+    def controller_key(self) -> tuple:
+        """What identifies the vehicle controller in a process: (name, source)."""
+        return (self.controller_name, self.controller_source)
 
 
 def q0_for(model):
@@ -163,31 +169,42 @@ def build(model, scenario: str, controller: str, gains_file=None, duration=None,
     return Mission(model=model, scenario=scn, controller=make_controller(vehicle), gains=gains,
                    nominal=nominal, q0=q0, planner=planner, planner_params=planner_params,
                    name=scenario, controller_name=entry.name, sensors=spec,
-                   controller_source=entry.source, spec=vehicle.spec)
+                   controller_source=entry.source, spec=vehicle.spec, vehicle=vehicle)
 
 
 _RUNNERS: dict = {}
 _SWITCH: dict = {}
 
 
-def switch_controller():
-    """Every vehicle controller of CONTROLLERS as members of one `controllers.switch`, with
-    the joint PID: the controller of programs that run several controllers (one per process)."""
-    if not _SWITCH:
+def switch_controller(extra=()):
+    """Every vehicle controller of CONTROLLERS, then the users' of `extra` (Missions of
+    vehicle controllers of kind "vehicle", in order), as members of one `controllers.switch`,
+    with the joint PID: the controller of programs that run several controllers (one per
+    process and member list)."""
+    key = tuple(m.controller_key for m in extra)
+    if key not in _SWITCH:
         from uvms_jax.controllers import REGISTRY, common, switch
-        _SWITCH["controller"] = common.combine(switch.make([REGISTRY[c] for c in CONTROLLERS]), REGISTRY["joints"])
-    return _SWITCH["controller"]
+        members = [REGISTRY[c] for c in CONTROLLERS] + [m.vehicle for m in extra]
+        _SWITCH[key] = common.combine(switch.make(members), REGISTRY["joints"])
+    return _SWITCH[key]
+
+
+def switch_members(extra=()) -> tuple:
+    """The names of the members of `switch_controller(extra)`, in order."""
+    return CONTROLLERS + tuple(m.controller_name for m in extra)
 
 
 def switch_gains(missions: dict, controller: str, vehicle=None):
-    """`Combined` gains of `switch_controller()` acting as `controller`: every member's gains
-    from `missions` {controller: Mission} (same scenario), `vehicle` replacing the acting
-    member's vehicle gains when given, the acting mission's joint gains."""
+    """`Combined` gains of `switch_controller(extra)` acting as `controller`: every member's
+    gains from `missions` {controller: Mission} (same scenario; the built-ins, then the users'
+    controllers in the order of `missions`: `extra`), `vehicle` replacing the acting member's
+    vehicle gains when given, the acting mission's joint gains."""
     import jax.numpy as jnp
     from uvms_jax.controllers import common, switch
+    names = switch_members(tuple(m for c, m in missions.items() if c not in CONTROLLERS))
     members = tuple(vehicle if (c == controller and vehicle is not None) else missions[c].gains.vehicle
-                    for c in CONTROLLERS)
-    return common.Combined(vehicle=switch.Gains(index=jnp.asarray(CONTROLLERS.index(controller), jnp.int32),
+                    for c in names)
+    return common.Combined(vehicle=switch.Gains(index=jnp.asarray(names.index(controller), jnp.int32),
                                                 members=members),
                            joints=missions[controller].gains.joints)
 

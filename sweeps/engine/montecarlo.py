@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..columns import J_NAMES
+from .mission import CONTROLLERS
 
 
 def _stats(x):
@@ -39,16 +40,16 @@ def criterion(failure):
 _PROGRAMS: dict = {}
 
 
-def program(planner):
+def program(planner, extra=()):
     """The jitted Monte Carlo program: (model values (B, ...), keys (B, 2), gains of
-    `mission.switch_controller()` with every member's gains and the joint gains per lane
+    `mission.switch_controller(extra)` (the built-ins and the users' controllers) with every member's gains and the joint gains per lane
     (B, ...) and one switch index, scenario, model, nominal, q0, planner params, disturbance
     spec, sensors spec or None) -> (J (B, 8), diverged (B,), health (B, n_act + 2)), the B
     lanes (a sample under one gain set each) vmapped. The switch index and the sensors spec
     are not batched (the sensor noise follows each lane's key), so the switch picks one
     controller per call as a real branch; one program serves every controller and gain set
     (one per planner structure in the process; jit traces once per sensor structure)."""
-    key = planner is not None
+    key = (planner is not None, tuple(m.controller_key for m in extra))
     if key in _PROGRAMS:
         return _PROGRAMS[key]
     import jax
@@ -57,7 +58,7 @@ def program(planner):
     from uvms_jax.rollout import simulate
     from uvms_jax.uncertainty import perturb_plant
     from .mission import switch_controller
-    controller = switch_controller()
+    controller = switch_controller(extra)
 
     def one(v, k, gains, scn, model, nominal, q0, planner_params, spec, sensors):
         d = scenarios.draw(scn, k, spec)
@@ -94,7 +95,8 @@ def chunks(study, gain_sets, values, spec, chunk, done, dtype):
     keys = np.asarray(jax.random.split(jax.random.PRNGKey(study.seed), samples))
     mesh = batch_mesh(chunk * S)      # the lanes of a chunk are sharded over the devices
     m = gain_sets[0][study.controllers[0]]
-    prog = program(m.planner)         # one program for every controller and gain set
+    extra = tuple(mm for c, mm in gain_sets[0].items() if c not in CONTROLLERS)      # users' controllers
+    prog = program(m.planner, extra)  # one program for every controller and gain set
     shared = replicate((m.scenario, m.model, m.nominal, m.q0, m.planner_params, spec, m.sensors), mesh)
     block = samples * S               # the rows of one controller
     set_of = np.tile(np.arange(S), chunk)
