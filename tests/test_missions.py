@@ -267,6 +267,28 @@ nu = [0.1, -0.2, -0.3, 0.4, -0.5, -0.6]
 """
 
 
+def test_missions_of_one_structure_are_one_program_and_differentiable():
+    """Two missions with different waypoint values trace one program (the values are leaves),
+    and a reference is differentiable in the waypoints (min_jerk, against central differences)."""
+    traces = []
+
+    @jax.jit
+    def ref_p(scn, t):
+        traces.append(1)
+        return scenarios.reference(scn, t, jnp.zeros(2)).p
+    a = parse_text(SPEED).scenario(jnp.float64)
+    b = parse_text(SPEED.replace("[3.0, 4.0, 1.0]", "[2.0, 5.0, 1.5]")).scenario(jnp.float64)
+    pa, pb = ref_p(a, 7.0), ref_p(b, 7.0)
+    assert len(traces) == 1 and not np.allclose(pa, pb)
+    y = jnp.asarray(Y)
+    f = lambda y: paths.evaluate(paths.make("min_jerk", T, y, FIXED), 3.3)[0][0]
+    g = np.asarray(jax.jit(jax.grad(f))(y))
+    e = np.zeros_like(Y)
+    e[1, 0] = 1e-6
+    fd = (float(jax.jit(f)(y + e)) - float(jax.jit(f)(y - e))) / 2e-6
+    assert abs(g[1, 0] - fd) < 1e-8 and g[1, 0] != 0.0
+
+
 # --- the Gauss–Markov current -------------------------------------------------------------
 
 GM = """
