@@ -1,28 +1,23 @@
 """URDF import of a UVMS `Model` (rigid bodies as URDF, hydrodynamics as an extension);
-`uvms_jax.urdf_export` writes the same format.
+`uvms_jax.urdf_export` writes the same format (docs/formats.md#urdf is the reference).
 
-Rigid bodies and kinematics are plain URDF: the root link is the vehicle body B (its
-6-DOF base is implicit: no floating joint), then a serial chain of revolute (or
-continuous) joints ``joint_1..joint_n`` with links ``link_1..link_n``; fixed joints are
-merged into their moving parent (inertia moved into the parent body) and a fixed chain
-after the last moving joint gives the tool frame (``end_effector`` on export). Joint
-friction is the standard ``<dynamics damping=f_v friction=f_c>``; the joint torque limit
-is ``<limit effort>`` (``1e9`` is a placeholder for "unlimited", and the position and
-velocity limits are placeholders: the model has none).
+Rigid bodies and kinematics are plain URDF: the root link is the vehicle body B (its 6-DOF
+base implicit), then a serial chain of revolute (or continuous) joints ``joint_1..joint_n``
+with links ``link_1..link_n``; fixed joints are merged into their moving parent, and a fixed
+chain after the last moving joint gives the tool frame (``end_effector`` on export). Joint
+friction is ``<dynamics damping=f_v friction=f_c>``; the torque limit ``<limit effort>``
+(``1e9``: unlimited; position and velocity limits are placeholders: the model has none).
 
-Hydrodynamics live in top-level elements of the namespace ``uvms`` (`NS`, declared on
-``<robot>``, ignored by other URDF parsers: urdfdom/Pinocchio, ROS) whose attribute and
-child-element names are the TOML keys of `io` (whitespace-separated numbers, 6x6 matrices
-row-major; the `[arm]` key motor_time_constant is one attribute per link's element);
-`uvms_jax.urdf_export` shows their layout, docs/formats.md#urdf is the
-reference. ``uvms:origin`` repeats a joint origin's rotation exactly (an rpy rounds it to
-~1e-16): the loader takes it in place of the rpy after checking that the two agree
-(`EXACT_ORIGIN_TOL`).
+Hydrodynamics live in top-level elements of the namespace ``uvms`` (`NS`, ignored by other
+URDF parsers) whose attribute and child-element names are the TOML keys of `io`
+(whitespace-separated numbers, 6x6 matrices row-major; motor_time_constant one attribute
+per link's element). ``uvms:origin`` repeats a joint origin's rotation exactly (an rpy rounds
+it to ~1e-16): the loader takes it after checking the two agree (`EXACT_ORIGIN_TOL`).
 
-`load_urdf(path, hydro=...)` also takes the hydrodynamics as a dict or TOML side file
-in the layout of the preset files ([model], [vehicle], [[arm.link]] one per moving
-joint); its keys override the extension elements. Without either the model is
-"dry-ish": no added mass, drag or buoyancy (the rigid bodies still weigh m g).
+`load_urdf(path, hydro=...)` also takes the hydrodynamics as a dict or TOML side file in the
+layout of the preset files ([model], [vehicle], [[arm.link]] one per moving joint); its keys
+override the extension elements. Without either the model is "dry-ish": no added mass, drag
+or buoyancy (the rigid bodies still weigh m g).
 """
 
 from __future__ import annotations

@@ -44,7 +44,7 @@ def _what(kind, docs=False) -> str:
 
 def looks_like(data: dict):
     """The kind of a parsed TOML file from its top-level tables, or None when unrecognisable."""
-    from .gains import TABLES as GAINS
+    from uvms_jax.controllers import REGISTRY as GAINS          # the built-ins' gains tables
     keys = set(data)
     for kind, table in (("design", "sweep"), ("tune", "tune"), ("sensors", "sensors"),
                         ("uncertainty", "uncertainty"), ("uncertainty", "montecarlo"), ("mission", "mission")):
