@@ -27,7 +27,7 @@ GOLDEN = os.path.join(os.path.dirname(__file__), "golden")
 # out in this order: longest processing time first, so the ~900 s of test_tuning.py does not
 # start last and finish alone.
 LONGEST_FIRST = ("test_tuning.py", "test_notebooks.py", "test_sweep.py", "test_physics.py", "test_montecarlo.py",
-                 "test_cache.py", "test_table.py", "test_integrators.py", "test_cli_plant.py",
+                 "test_cache.py", "test_table.py", "test_missions.py", "test_plugins.py", "test_integrators.py", "test_cli_plant.py",
                  "test_plant_realism.py", "test_bench.py", "test_cli.py", "test_regression.py",
                  "test_controllers.py", "test_float32.py")
 
