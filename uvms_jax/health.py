@@ -1,12 +1,17 @@
-"""Mission health beside J_1..J_8: how long each actuator saturates, and whether the mission settled.
+"""Mission health beside J_1..J_8: how long each actuator saturates, whether the mission settled,
+and how far an adaptive controller's estimate Θ̂_g ended from the true Θ_g.
 
 A mission can keep every state finite (not `diverged`) and still fail: a vehicle that sinks
-steadily, or a heave loop in a bang-bang limit cycle at the thrust limit. The rollout keeps
-one accumulator h (n_act + 2, *b) in its carry:
+steadily, a heave loop in a bang-bang limit cycle at the thrust limit, or an adaptive
+estimate that drifts far from the plant's restoring forces. The rollout keeps one
+accumulator h (n_act + 2, *b) in its carry, and `finish` inserts the estimate's rows after
+the last period (n_act + 7, *b):
 
-    h[i]      = Σ_k [actuator i saturated at t_k]    control periods  (i < n_act)
-    h[n_act]  = max over the tail of ‖e_pos(t_k)‖                  [m]
-    h[n_act+1]= max over the tail of max_j |e_att,j(t_k)|          [rad]
+    h[i]            = Σ_k [actuator i saturated at t_k]    control periods  (i < n_act)
+    h[n_act:n_act+4]= θ̃ = Θ̂_g − Θ_g at the mission's end  [N, N m, N m, N m]  (`finish`)
+    h[n_act+4]      = the drift of θ̃ (below)                [1]                (`finish`)
+    h[-2]           = max over the tail of ‖e_pos(t_k)‖                  [m]
+    h[-1]           = max over the tail of max_j |e_att,j(t_k)|          [rad]
 
 Actuators, in order: the 6 + n box-limited generalised forces (X, Y, Z, K, M, N of the
 vehicle in SNAME names, then the joints q1..qn), then the m thrusters f1..fm. A box channel
@@ -15,6 +20,24 @@ thruster when its allocated thrust f = T⁺ τ_v (`actuators.thrust_command`) is
 [f_min, f_max]. The tail is the last TAIL_FRACTION of the mission's control periods (at
 least one); e_pos is the position error of the metrics (the tip's in S3). A mission is
 settled when it did not diverge and both tail maxima are within SETTLE_POS, SETTLE_ATT.
+
+The estimate (`finish`, after the last period): Θ_g = [B − W, W r_g − B r_b] of the whole
+UVMS at the final joint angles (`restoring_truth`) against the acting controller's Θ̂_g
+(a controller state with a `theta_hat` field: the proposed controller; the rows stay zero
+while a controller without one acts).
+Its drift is the error of the restoring wrench Φ_g(R) θ̃ at the final attitude (k = Rᵀ e_z,
+the down axis in the body frame) over the true one, force and moment apart,
+
+    drift = max(|θ̃_1| / s_F, |k × θ̃_m| / s_M),   s_F = max(|Θ_1|, DRIFT_FORCE · W),
+                                                   s_M = max(|k × Θ_m|, DRIFT_ARM · W)
+
+(θ̃_m, Θ_m the moment parts, W the weight of the whole UVMS; the floors keep a nearly
+neutral or trimmed vehicle from dividing by ~0). The estimate drifted when drift >
+DRIFT_TOL = 1: it ended farther from the true restoring forces than Θ̂_g = 0, where it
+starts. Θ̂_g is not bound to converge to Θ_g (with the disturbance observer both integrate
+the sliding variable), so a drifted estimate says that Θ̂_g does not represent the plant,
+not that the mission failed. The moment part counts only what acts at the final attitude
+(at level, k × θ̃_m leaves out θ̃_4, which no restoring moment carries there).
 """
 
 from __future__ import annotations
@@ -23,13 +46,20 @@ import math
 
 import jax.numpy as jnp
 
+from . import kinematics
+from . import spatial as sp
 from .actuators import _trail, thrust_command
-from .types import Model
+from .types import Model, State
 
 TAIL_FRACTION = 0.1     # the tail: the last 10 % of the control periods
 SETTLE_POS = 0.1        # [m] tolerance on ‖e_pos‖ over the tail
 SETTLE_ATT = 0.05       # [rad] tolerance on max |e_att| over the tail (≈ 2.9°)
 VEHICLE_AXES = ("X", "Y", "Z", "K", "M", "N")
+DRIFT_TOL = 1.0         # drift above this: the estimate drifted (module notes)
+DRIFT_FORCE = 0.01      # floor of s_F: 1 % of the weight [1]
+DRIFT_ARM = 0.01        # floor of s_M: the weight on a 1 cm lever arm [m]
+N_THETA = 4             # Θ_g's entries
+_TAIL, _EST = 2, N_THETA + 1    # rows of the tail maxima and of the estimate (θ̃, drift)
 
 
 def actuator_names(model: Model) -> list:
@@ -55,7 +85,7 @@ def saturated(model: Model, tau_cmd):
 def init(model: Model, like):
     """A zero accumulator (n_act + 2, *b), dtype and batch shape from `like` (e.g. state.p (3, *b))."""
     n_act = len(actuator_names(model))
-    return jnp.zeros((n_act + 2,) + jnp.shape(like)[1:], like.dtype)
+    return jnp.zeros((n_act + _TAIL,) + jnp.shape(like)[1:], like.dtype)
 
 
 def update(h, model: Model, tau_cmd, e_pose, in_tail):
@@ -65,15 +95,89 @@ def update(h, model: Model, tau_cmd, e_pose, in_tail):
     sat = saturated(model, tau_cmd).astype(h.dtype)
     e_pos = jnp.sqrt(jnp.sum(e_pose[:3] ** 2, axis=0))
     e_att = jnp.max(jnp.abs(e_pose[3:]), axis=0)
-    n = h.shape[0] - 2
+    n = h.shape[0] - _TAIL
     tail = jnp.stack([e_pos, e_att])
     tail = jnp.where(in_tail, jnp.maximum(h[n:], tail), h[n:])
     return jnp.concatenate([h[:n] + sat, tail])
 
 
+def restoring_truth(model: Model, q):
+    """Θ_g = [B − W, W r_g − B r_b] (4, *b) of the whole UVMS at joint angles q (n, *b), summed
+    over the vehicle and every link with their centres in the vehicle frame B (the Θ_g of
+    `controllers.common.system_restoring_params`, without the bias forces): Θ_1 = Σ_i B_i − W_i,
+    Θ_m = Σ_i W_i r_g,i − B_i r_b,i. Batched q needs a model in the same layout (`broadcast_model`)."""
+    zero = jnp.zeros((3,) + q.shape[1:], q.dtype)
+    quat = jnp.concatenate([jnp.ones_like(zero[:1]), zero])                            # identity: frame B
+    R, p = kinematics.link_poses(model, State(p=zero, quat=quat, nu=jnp.concatenate([zero, zero]), q=q,
+                                              qd=jnp.zeros_like(q)))
+    r_g = kinematics.points_world(R, p, kinematics.com_points(model))
+    r_b = kinematics.points_world(R, p, kinematics.cob_points(model))
+    v, arm, g = model.vehicle, model.arm, model.gravity
+    W = [v.weight] + [arm.mass[i] * g for i in range(model.n_joints)]
+    B = [model.rho * g * v.volume] + [model.rho * g * arm.volume[i] for i in range(model.n_joints)]
+    theta_1 = sum(b - w for b, w in zip(B, W)) * jnp.ones_like(zero[0])
+    theta_m = sum(w * rg - b * rb for w, rg, b, rb in zip(W, r_g, B, r_b))
+    return jnp.concatenate([theta_1[None], theta_m])
+
+
+def system_weight(model: Model):
+    """W of the whole UVMS: the vehicle's weight and every link's m g [N]."""
+    return model.vehicle.weight + model.gravity * jnp.sum(model.arm.mass, axis=0)
+
+
+def estimate(gains, ctrl):
+    """(Θ̂_g (4, *b), acting bool) of the vehicle controller's state, or None when no state holds
+    one: the state's `theta_hat` (the proposed controller, acting), also as a member of a
+    `controllers.switch`, acting where the gains' `index` picks it. `gains`, `ctrl`: the
+    controller's gains and state (`Combined` or the vehicle controller's own)."""
+    vg, vs = getattr(gains, "vehicle", gains), getattr(ctrl, "vehicle", ctrl)
+    if hasattr(vs, "theta_hat"):
+        return vs.theta_hat, jnp.asarray(True)
+    if not (isinstance(vs, tuple) and hasattr(vg, "index")):
+        return None
+    hats = [(k, s.theta_hat) for k, s in enumerate(vs) if hasattr(s, "theta_hat")]
+    if not hats:
+        return None
+    k, theta_hat = hats[0]                 # the first member with an estimate (the paper's: one)
+    return theta_hat, jnp.asarray(vg.index) == k
+
+
+def finish(h, model: Model, state: State, gains, ctrl):
+    """The accumulator h (n_act + 2, *b) of the last period with the estimate's rows inserted
+    (n_act + 7, *b) from the final state and controller state (module notes): θ̃ = Θ̂_g − Θ_g(q)
+    and its drift at the final attitude where a controller with an estimate acts, zeros elsewhere."""
+    n = h.shape[0] - _TAIL
+    zeros = jnp.zeros((_EST,) + h.shape[1:], h.dtype)
+    est = estimate(gains, ctrl)
+    if est is None:
+        return jnp.concatenate([h[:n], zeros, h[n:]])
+    theta_hat, acting = est
+    truth = restoring_truth(model, state.q)
+    err = theta_hat - truth
+    k = sp.quat_to_rot(state.quat)[2]                                  # Rᵀ e_z: down, body frame
+    W = system_weight(model)
+    norm = lambda x: jnp.sqrt(jnp.sum(x ** 2, axis=0))
+    s_F = jnp.maximum(jnp.abs(truth[0]), DRIFT_FORCE * W)              # s_F = max(|Θ_1|, 1 % W)
+    s_M = jnp.maximum(norm(sp.cross(k, truth[1:])), DRIFT_ARM * W)     # s_M = max(|k × Θ_m|, W · 1 cm)
+    drift = jnp.maximum(jnp.abs(err[0]) / s_F, norm(sp.cross(k, err[1:])) / s_M)
+    rows = jnp.concatenate([err, drift[None]]).astype(h.dtype)
+    return jnp.concatenate([h[:n], jnp.where(acting, rows, zeros), h[n:]])
+
+
 def saturation_fraction(h, steps):
-    """Fraction of the mission's `steps` control periods each actuator was saturated (n_act, *b)."""
-    return h[:-2] / steps
+    """Fraction of the mission's `steps` control periods each actuator was saturated (n_act, *b),
+    of a finished accumulator (`finish`)."""
+    return h[:-_EST - _TAIL] / steps
+
+
+def estimate_error(h):
+    """(θ̃ = Θ̂_g − Θ_g at the end (4, *b) [N, N m, N m, N m], its drift (*b) [1]) (module notes)."""
+    return h[-_EST - _TAIL:-_TAIL - 1], h[-_TAIL - 1]
+
+
+def drifted(h, tol=DRIFT_TOL):
+    """bool (*b): the estimate's drift exceeds the tolerance."""
+    return estimate_error(h)[1] > tol
 
 
 def tail_errors(h):

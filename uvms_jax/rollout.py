@@ -16,7 +16,8 @@ one at t_k):
               Gauss–Markov part held over dt)
     acc     = metrics_update(acc, e(x_k, ref_k), τ̄_k[:6])            (J_8 uses the APPLIED τ_v)
     h       = health.update(h, τ_cmd,k, e(x_k, ref_k), in the tail?) (saturation time, tail errors;
-              exact path only: with smooth=True h stays zero)
+              exact path only: with smooth=True h stays zero; after the last period
+              `health.finish` inserts the adaptive estimate's error Θ̂_g − Θ_g)
 
 a (k + n, *b) are the actuator states (thrusts, or the vehicle wrench without thrusters, then
 the joint torques; zero at t = 0). With the paper's plant (no lag, no delay, one sub-step, no
@@ -83,7 +84,8 @@ class Carry:
     tau: τ̄ applied over the last period (6 + n,); act: actuator states a (k + n,) at t;
     queue: the last K controller outputs (K, 6 + n) newest first (None for K = 0);
     sens: `sensors.SensorState` (None without sensors); acc: metric accumulator (9,);
-    health: `uvms_jax.health` accumulator (n_act + 2,): saturated time per actuator, tail errors;
+    health: `uvms_jax.health` accumulator (n_act + 2,): saturated time per actuator, tail errors; in
+    the final Carry `simulate` returns, the estimate's error inserted (n_act + 7,: `health.finish`);
     gm: Gauss–Markov current (3,); t: time (); diverged: latched flag; t_diverged ()."""
     state: State
     ctrl: Any
@@ -420,4 +422,6 @@ def simulate(model: Model, controller: Controller, gains, nominal, scn: scenario
     # backward pass costs more kernels than reading a few saved floats
     keep_noise = jax.checkpoint_policies.save_only_these_names(scenarios.NOISE)
     final, traj = checkpointed_scan(body, carry0, xs, int(checkpoint), policy=keep_noise)
+    est = (None, None) if smooth else (lp.gains, final.ctrl)    # h is exact-path only: zero rows when smooth
+    final = dataclasses.replace(final, health=health.finish(final.health, lp.model, final.state, *est))
     return metrics_final(final.acc, smooth=smooth, width_max=width_max), final, traj

@@ -30,6 +30,7 @@ from ..errors import UsageError
 from .flags import DEFAULT_METHOD, DEFAULT_SUBSTEPS, METHODS, common, current_model_flag
 from ..engine.baseline import NAMES, STAGES      # NumPy only at import; Pinocchio is imported when used
 from ..output import device, out_dir, write_json, write_manifest
+from ..progress import Progress, cache_hint
 
 DT = 0.01
 CURRENT = (0.3, 0.1, 0.5)     # m/s, inertial: exercises the relative-velocity terms
@@ -268,7 +269,8 @@ def _check(args):
 
 
 def _references(model, args, flow, say):
-    """(baseline, pinocchio_aba) dicts, or None each when skipped (Pinocchio missing: one line)."""
+    """(baseline, pinocchio_aba) dicts, or None each when skipped (Pinocchio missing: one line);
+    each timed inside a progress phase."""
     from ..engine.baseline import pinocchio_missing
     if args.baseline_steps == 0 and args.aba_evals == 0:
         return None, None
@@ -279,12 +281,14 @@ def _references(model, args, flow, say):
     baseline = aba = None
     method, sub = args.integrator, args.substeps
     if args.baseline_steps > 0:
-        baseline = measure_baseline(model, args.baseline_steps, method, sub, flow)
+        with Progress(say).phase(f"baseline NumPy + Pinocchio: agreement check, then 3 x {args.baseline_steps} steps"):
+            baseline = measure_baseline(model, args.baseline_steps, method, sub, flow)
         say(f"  baseline NumPy + Pinocchio, {NAMES[method]} x{sub}, batch 1, float64, 1 core: "
             f"{baseline['steps_per_s']:10.4g} steps/s ({baseline['evals_per_s']:.4g} evals/s; "
             f"agrees with uvms_jax to {baseline['agreement_rel']:.1e})")
     if args.aba_evals > 0:
-        aba = measure_aba(model, args.aba_evals, method, sub)
+        with Progress(say).phase(f"pinocchio.aba: 3 x {args.aba_evals} calls"):
+            aba = measure_aba(model, args.aba_evals, method, sub)
         say(f"  pinocchio.aba, dry model, 1 core: {aba['evals_per_s']:.4g} evals/s = "
             f"{aba['steps_per_s']:.4g} steps/s at {STAGES[method] * sub} evals/step (bound on any Pinocchio loop)")
     return baseline, aba
@@ -326,8 +330,10 @@ def run(args) -> int:
     for d in dtypes:
         dtype = np.float32 if d == "float32" else np.float64
         for b in batches:
-            sps, cs, finite, ndev = measure_plant(model, b, dtype, args.steps, args.repeats,
-                                                  args.integrator, args.substeps, flow)
+            with Progress(say).phase(f"{d} batch {b}: compiling the plant program ({cache_hint()}), "
+                                     f"then {args.repeats} timed runs of {args.steps} steps"):
+                sps, cs, finite, ndev = measure_plant(model, b, dtype, args.steps, args.repeats,
+                                                      args.integrator, args.substeps, flow)
             row = {"what": "plant", "dtype": d, "batch": b, "steps_per_s": sps, "compile_s": cs,
                    "devices": ndev, "cores": cores, "finite": finite,
                    **_ratios(sps, cores, baseline, "baseline"), **_ratios(sps, cores, aba, "aba")}
@@ -335,8 +341,10 @@ def run(args) -> int:
             write_json(out / "bench.json", {**meta, "results": results})
             say(_row_line(row))
     if args.closed_loop:
-        cl = measure_closed_loop(model, args.cl_sets, args.cl_seeds, args.cl_duration, args.cl_single,
-                                 current_model=args.current_model)
+        with Progress(say).phase(f"closed loop: {args.cl_sets} sets x {args.cl_seeds} seeds x {args.cl_duration:g} s "
+                                 f"of S2 through the sweep engine ({cache_hint()}), then {args.cl_single} one by one"):
+            cl = measure_closed_loop(model, args.cl_sets, args.cl_seeds, args.cl_duration, args.cl_single,
+                                     current_model=args.current_model)
         results.append({"what": "closed_loop", "dtype": "float32", "batch": cl["sets"] * cl["seeds"],
                         "steps_per_s": cl["steps_per_s"], "compile_s": None, **cl})
         say(f"  closed loop S2/proposed {cl['sets']} sets x {cl['seeds']} distinct seeds x {cl['duration']} s: "

@@ -124,7 +124,8 @@ def run(args) -> int:
     import jax.numpy as jnp
     from ..config.mission_args import scenario_of
     from uvms_jax import health, scenarios
-    from ..columns import TAIL, health_cells, sat_columns, settle_tolerance, write_units
+    from ..columns import TAIL, THETA, drift_tolerance, health_cells, sat_columns, settle_tolerance, write_units
+    from ..progress import Eta, Progress
     from ..config.gains import as_tables
     from ..engine.mission import CONTROLLERS, build
     from ..output import model_info, plant_info, run_info
@@ -143,7 +144,7 @@ def run(args) -> int:
         missions, multi = sets[0], len(sets) > 1
         plant = plant_info(missions[study.controllers[0]])
         actuators = health.actuator_names(missions[study.controllers[0]].model)
-        flags = ["settled"] + sat_columns(actuators) + TAIL             # health_cells' keys
+        flags = ["settled"] + sat_columns(actuators) + TAIL + THETA * ("proposed" in study.controllers)
         header = ["sample", "controller"] + ["gains"] * multi + value_columns(values) + J_NAMES + ["loss", "diverged", "failed"] + flags
         store.resolved = study.resolved(args, base, plant)
         done = store.table("samples.csv", header)
@@ -151,24 +152,26 @@ def run(args) -> int:
                  for m in sets]
         gains = dict(zip(study.gain_names, gains)) if multi else gains[0]
         manifest = {**model_info(args, base), "gains": gains, "chunk": args.chunk,
-                    "settle_tolerance": settle_tolerance(), **plant, **_mission(args),
+                    "settle_tolerance": settle_tolerance(), "drift_tolerance": drift_tolerance(), **plant, **_mission(args),
                     **run_info(args), "complete": False}
         store.write_manifest(manifest)
         write_units(store.path, {"samples.csv": header})
         steps = int(missions[study.controllers[0]].scenario.steps)
         say(f"uvms montecarlo: {study.samples} samples x {', '.join(study.controllers)}"
             + (f" x gains {', '.join(study.gain_names)}" if multi else "") + f" on {args.scenario}"
-            + (f"; resuming after row {done}" if done else "") + "; compiling (or loading from the cache) ...")
-        for c, sample, gset, J, div, h in engine.chunks(study, sets, values, spec, min(args.chunk, study.samples),
-                                                        done, dtype):
+            + (f"; resuming after row {done}" if done else ""))
+        eta = Eta(len(study.controllers) * study.samples * len(sets) - done)        # rows left
+        for c, sample, gset, J, div, h in Progress(say).first(
+                engine.chunks(study, sets, values, spec, min(args.chunk, study.samples), done, dtype),
+                "compiling the Monte Carlo program and running its first chunk"):
             _, failed, loss = engine.summarise(J, div, study.failure)
             rows = []
             for i, (n, g) in enumerate(zip(sample.tolist(), gset.tolist())):
-                hc = health_cells(h[i], div[i], steps, actuators)
+                hc = health_cells(h[i], div[i], steps, actuators, adaptive=c == "proposed")
                 rows.append([n, c] + [study.gain_names[g]] * multi + value_cells(values, n) + list(J[i])
-                            + [float(loss[i]), bool(div[i]), bool(failed[i])] + [hc[k] for k in flags])
+                            + [float(loss[i]), bool(div[i]), bool(failed[i])] + [hc.get(k, "") for k in flags])
             store.append("samples.csv", rows)
-            say(f"  {c}: samples {sample[-1] + 1}/{study.samples}")
+            say(f"  {c}: samples {sample[-1] + 1}/{study.samples}  {eta.tick(len(rows))}".rstrip())
         _finish(store, study, manifest, say)
     return 0
 

@@ -9,18 +9,20 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import math
 import time
 
 import numpy as np
 
-from uvms_jax import metrics
+from uvms_jax import health, metrics
 
 from ..config.models import resolve_model
-from ..columns import health_cells, settle_tolerance, units_of
+from ..columns import drift_tolerance, health_cells, settle_tolerance, units_of
 from ..errors import UsageError
 from ..output import model_info, plant_info, run_info, write_json
 from ..plots import simulate_figures as _plots
+from ..progress import Progress, cache_hint
 from .flags import common, mission_flags, plant_args, plant_flags
 
 
@@ -71,8 +73,8 @@ def run(args) -> int:
     plant = _check(args)
     import jax
     import jax.numpy as jnp
+    import uvms_jax as u
     from uvms_jax import scenarios
-    from uvms_jax.controllers import common
     from ..config.controllers import out_label
     from ..config.gains import as_tables
     from ..config.mission_args import mission_info, scenario_of
@@ -90,19 +92,19 @@ def run(args) -> int:
                         args.current_model, **plant)
         seed = args.seed if args.seed is not None else 0
         dist = scenarios.draw(mission.scenario, jax.random.PRNGKey(seed), spec)
-        if not args.quiet:
-            print(f"{mission.model.name} {args.scenario} {args.controller}: compiling the mission "
-                  "(or loading it from the cache) and running it ...", flush=True)
+        progress = Progress(None if args.quiet else (lambda s: print(s, flush=True)))
         t0 = time.perf_counter()
-        J, carry, traj = run_mission(mission, record=True, dist=dist)
-        jax.block_until_ready(J)
+        with progress.phase(f"{mission.model.name} {args.scenario} {args.controller}, "
+                            f"{mission.scenario.steps} periods: compiling and running the mission "
+                            f"({cache_hint()})"):
+            J, carry, traj = run_mission(mission, record=True, dist=dist)
+            jax.block_until_ready(J)
         wall = time.perf_counter() - t0
         result = metrics_of(mission, J, carry)
         write_json(out / "metrics.json", result)
         tr = jax.tree_util.tree_map(np.asarray, traj)
         _save_trajectory(out, tr, mission.controller_name, mission.model)
-        theta_true = np.asarray(jax.jit(jax.vmap(common.system_restoring_params, in_axes=(None, 0)))(
-            mission.model, jnp.asarray(tr.q)))                 # one compiled program, not eager ops
+        theta_true = np.asarray(_truth()(u.broadcast_model(mission.model, 1), jnp.asarray(tr.q.T))).T   # (T, 4)
         store.write_manifest({**model_info(args, model), "scenario": args.scenario, "controller": args.controller,
                               "controller_source": mission.controller_source,
                               "gains": as_tables({mission.controller_name: mission.gains.vehicle,
@@ -111,20 +113,30 @@ def run(args) -> int:
                               "current_model": scenarios.current_model_of(mission.scenario), **mission_info(args),
                               "disturbance": None if spec is None else dataclasses.asdict(spec),
                               **plant_info(mission),
-                              "settle_tolerance": settle_tolerance(), **run_info(args)})
-        _plots(out, tr, mission, theta_true, args)
+                              "settle_tolerance": settle_tolerance(), "drift_tolerance": drift_tolerance(),
+                              **run_info(args)})
+        with progress.phase("figures"):
+            _plots(out, tr, mission, theta_true, args)
     if not args.quiet:
         _say_result(mission, args, result, wall, out)
     return 0
 
 
+@functools.cache
+def _truth():
+    """jit(`health.restoring_truth`): the true Θ_g of the figures, once per process."""
+    import jax
+    return jax.jit(health.restoring_truth)
+
+
 def metrics_of(mission, J, carry) -> dict:
-    """metrics.json: J1..J8, loss, diverged, settled, the tail errors, sat_<actuator> and the units."""
-    from uvms_jax import health
+    """metrics.json: J1..J8, loss, diverged, settled, the tail errors, sat_<actuator>, the proposed
+    controller's estimate (theta_error_1..4, theta_drift, theta_drifted) and the units."""
     actuators = health.actuator_names(mission.model)
     diverged = bool(carry.diverged)
     result = {**metrics.as_dict(J), "loss": float(np.sum(np.asarray(J[:6]))), "diverged": diverged,
-              **health_cells(carry.health, diverged, int(mission.scenario.steps), actuators)}
+              **health_cells(carry.health, diverged, int(mission.scenario.steps), actuators,
+                             adaptive=mission.controller_name == "proposed")}
     result["units"] = units_of(result)
     return result
 
@@ -151,6 +163,10 @@ def _say_result(mission, args, result, wall, out):
     print(f"{mission.model.name} {args.scenario} {args.controller}: {js}{flags}  ({wall:.1f} s wall incl. compile)")
     if sat:
         print("  saturated: " + ", ".join(f"{k} {100 * v:.0f} %" for k, v in sat.items()) + " of the mission")
+    if result.get("theta_drifted"):
+        print("  adaptive estimate drifted: Θ̂_g − Θ_g = "
+              + ", ".join(f"{result[f'theta_error_{i}']:.4g}" for i in range(1, 5))
+              + f" N, N m at the end (drift {result['theta_drift']:.2f} > {health.DRIFT_TOL:g})")
     print(f"wrote {out}/metrics.json, trajectory.npz, manifest.json, figures")
 
 

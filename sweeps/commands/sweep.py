@@ -102,11 +102,13 @@ class _Progress:
         self.compile_s = None
 
     def compiling(self, seconds):
-        if seconds is None:
-            self.say("  compiling the batch program (or loading it from the cache) ...")
+        from ..progress import Progress, cache_hint
+        if seconds is None:                  # the phase is open while the program compiles
+            self._phase = Progress(self.say).phase(f"compiling the batch program ({cache_hint()})")
+            self._phase.__enter__()
         else:
             self.compile_s = seconds
-            self.say(f"  compiled in {seconds:.1f} s")
+            self._phase.__exit__(None, None, None)
 
     def chunk(self, i, hi, n, seconds):
         self.missions += n * self.seeds
@@ -121,7 +123,7 @@ def run(args) -> int:
     import jax.numpy as jnp
     from uvms_jax import health, scenarios
     from ..engine import batch
-    from ..columns import SWEEP_UNITS, settle_tolerance, write_units
+    from ..columns import SWEEP_UNITS, drift_tolerance, settle_tolerance, write_units
     from ..config.design import check_params
     from ..config.gains import as_tables
     from ..engine.mission import build
@@ -153,7 +155,8 @@ def run(args) -> int:
         manifest = {"design_file": str(args.design), "seeds": seeds, "chunk": chunk, **model_info(args, model),
                     "gains": as_tables({mission.controller_name: mission.gains.vehicle, "joints": mission.gains.joints}),
                     "gains_note": "the gains of every set but the swept columns",
-                    "settle_tolerance": settle_tolerance(), "devices": jax.device_count(),
+                    "settle_tolerance": settle_tolerance(), "drift_tolerance": drift_tolerance(),
+                    "devices": jax.device_count(),
                     "resumed_from_row": done, **plant_info(mission), **info(mf), **run_info(args)}
         store.write_manifest(manifest)
         write_units(store.path, {"results.csv": header}, SWEEP_UNITS)

@@ -1,9 +1,10 @@
 """`uvms table`: the paper's Table 1 — four controllers x S1-S3 — beside the paper's values.
 
 Writes table1.csv (long: scenario, controller, J1..J8, diverged, settled, sat_<actuator>,
-tail errors, paper_J1..paper_J8; units in units.json), table1.md (ours and the paper's side
+tail errors, the proposed controller's theta_error_1..4, theta_drift, theta_drifted (empty in
+the other rows), paper_J1..paper_J8; units in units.json), table1.md (ours and the paper's side
 by side, the best controller per column in each, whether they agree, and per run whether it
-settled and its most saturated actuator) and manifest.json. Every mission of the table is a lane of ONE compiled program
+settled, its most saturated actuator and whether its adaptive estimate drifted) and manifest.json. Every mission of the table is a lane of ONE compiled program
 (`Job`): the controllers as members of a `controllers.switch`, the scenarios stacked.
 
 β, which the paper does not give, is fixed with `--beta` or chosen by a small sweep
@@ -26,12 +27,13 @@ import time
 import numpy as np
 
 from ..config.models import resolve_model
-from ..columns import J_NAMES, TAIL, health_cells, sat_columns, settle_tolerance, write_units
+from ..columns import J_NAMES, TAIL, THETA, drift_tolerance, health_cells, sat_columns, settle_tolerance, write_units
 from ..errors import UsageError
 from ..config.paper import PAPER
 from ..engine.mission import CONTROLLERS, SCENARIOS
 from ..engine.table import BETA_SCENARIOS, BETA_SEEDS, BETA_SPREAD, Job  # noqa: F401  (the job and its β draws)
 from ..output import model_info, plant_info, run_info
+from ..progress import Progress, cache_hint
 from ..store import Store, cell, check_out
 from .flags import common, current_model_flag, plant_args, plant_flags
 
@@ -195,13 +197,14 @@ def run(args) -> int:
         say(f"uvms table: {model.name}, scenarios {','.join(scen)}, controllers {','.join(ctrls)}, "
             f"current model {current_model}")
         job = Job.make(model, scen, ctrls, betas, args.gains, args.duration, dtype, args.current_model, **plant)
-        say(f"  {job.n_lanes} missions as one program: compiling (or loading it from the cache) ...")
+        progress = Progress(say)
         t0 = time.perf_counter()
-        inputs = job.arguments()
-        compiled = job.program().lower(*inputs).compile()
+        with progress.phase(f"compiling the table program ({job.n_lanes} missions as one program; {cache_hint()})"):
+            inputs = job.arguments()
+            compiled = job.program().lower(*inputs).compile()
         compile_s = time.perf_counter() - t0
-        say(f"  compiled in {compile_s:.1f} s; running ...")
-        lanes = job.run(compiled, inputs)
+        with progress.phase(f"running the {job.n_lanes} missions ({job.steps} control periods each)"):
+            lanes = job.run(compiled, inputs)
         beta, beta_sweep = choose_beta(lanes, betas, say) if "proposed" in ctrls else (None, {})
         results = {(s_, c): lanes[(s_, c, beta if c == "proposed" else None)] for s_ in scen for c in ctrls}
         total = time.perf_counter() - t_start
@@ -211,7 +214,8 @@ def run(args) -> int:
         store.write_manifest({**model_info(args, model), "beta": beta, "beta_sweep": beta_sweep,
                               "current_model": current_model, "gains": _gains_used(job, ctrls, beta),
                               **plant_info(next(iter(job.missions.values()))),
-                              "settle_tolerance": settle_tolerance(), "compile_s": compile_s, "wall_s": total,
+                              "settle_tolerance": settle_tolerance(), "drift_tolerance": drift_tolerance(),
+                              "compile_s": compile_s, "wall_s": total,
                               "best_agreement": {"agree": agree, "compared": compared}, **run_info(args)})
         write_units(out, {"table1.csv": header})
     if not args.quiet:
@@ -223,17 +227,19 @@ def run(args) -> int:
 
 def write_csv(out, results, job) -> list:
     """table1.csv, long: a row per (scenario, controller): ours J1..J8, the flags and health
-    columns, then the paper's values paper_J1..paper_J8 (empty where the paper has none)."""
+    columns (THETA with the proposed controller: empty in the other rows), then the paper's
+    values paper_J1..paper_J8 (empty where the paper has none)."""
     from uvms_jax import health
     m = next(iter(job.missions.values()))
     actuators, steps = health.actuator_names(m.model), int(m.scenario.steps)
-    flags = ["diverged", "settled"] + sat_columns(actuators) + TAIL
+    flags = (["diverged", "settled"] + sat_columns(actuators) + TAIL
+             + THETA * any(c == "proposed" for _, c in results))
     header = ["scenario", "controller"] + J_NAMES + flags + [f"paper_{j}" for j in J_NAMES]
     lines = [",".join(header)]
     for (s, c), (J, div, h) in results.items():
-        cells = {"diverged": div, **health_cells(h, div, steps, actuators)}
+        cells = {"diverged": div, **health_cells(h, div, steps, actuators, adaptive=c == "proposed")}
         paper = PAPER.get((s, c))
-        lines.append(",".join([s, c] + [f"{v:.6g}" for v in J] + [cell(cells[k]) for k in flags]
+        lines.append(",".join([s, c] + [f"{v:.6g}" for v in J] + [cell(cells.get(k, "")) for k in flags]
                               + [("" if v is None else f"{v:.6g}") for v in (paper or [None] * len(J_NAMES))]))
     (out / "table1.csv").write_text("\n".join(lines) + "\n")
     return header
@@ -259,21 +265,25 @@ def _fmt(v):
     return f"{v:.3g}" if abs(v) < 1e4 else f"{v:.3e}"
 
 
-def _health_md(result, job) -> str:
-    """'settled | Z 62 %' cells of a run: whether it settled, and its most saturated actuator."""
+def _health_md(result, job, controller) -> str:
+    """'settled | Z 62 % | drifted (1.23)' cells of a run: whether it settled, its most saturated
+    actuator, and (the proposed controller) whether its adaptive estimate drifted, with the drift."""
     from uvms_jax import health
     if job is None or len(result) < 3:
-        return "– | –"
+        return "– | – | –"
     m = next(iter(job.missions.values()))
     names = health.actuator_names(m.model)
-    h = health_cells(result[2], result[1], int(m.scenario.steps), names)
+    adaptive = controller == "proposed"
+    h = health_cells(result[2], result[1], int(m.scenario.steps), names, adaptive=adaptive)
     sat = {n: h[f"sat_{n}"] for n in names}
     worst = max(sat, key=sat.get)
-    return f"{cell(h['settled'])} | " + (f"{worst} {100 * sat[worst]:.0f} %" if sat[worst] > 0 else "none")
+    drift = (f"{'**drifted**' if h['theta_drifted'] else 'ok'} ({h['theta_drift']:.2f})" if adaptive else "–")
+    return (f"{cell(h['settled'])} | " + (f"{worst} {100 * sat[worst]:.0f} %" if sat[worst] > 0 else "none")
+            + f" | {drift}")
 
 
 def _markdown(model_name, scen, ctrls, results, beta, beta_sweep, current_model="fossen", job=None):
-    from uvms_jax.health import SETTLE_ATT, SETTLE_POS, TAIL_FRACTION
+    from uvms_jax.health import DRIFT_TOL, SETTLE_ATT, SETTLE_POS, TAIL_FRACTION
     lines = [f"# Table 1: {model_name}, current model {current_model}", "",
              "Ours / paper (Zheng et al. 2024, Simurv). J1–J6: ∫|e| dt per axis [m s, rad s] (S3: J1–J3 on "
              "the tip), J7: max ‖η̃₁‖ [m], J8: ∫‖τ_v‖ dt [N s] (the paper's J8 units are not stated). "
@@ -281,7 +291,10 @@ def _markdown(model_name, scen, ctrls, results, beta, beta_sweep, current_model=
              "column is the paper's best; † = the run diverged (never counted as best). settled: over the "
              f"last {100 * TAIL_FRACTION:.0f} % of the mission ‖e_pos‖ ≤ {SETTLE_POS} m and |e_att| ≤ "
              f"{SETTLE_ATT} rad; saturated: the actuator at its limit the longest, and for what fraction "
-             "of the mission.", ""]
+             "of the mission; Θ̂_g drift (the proposed controller): the error of its adaptive estimate's "
+             "restoring wrench at the mission's end over the true one (`uvms_jax.health`), **drifted** above "
+             f"{DRIFT_TOL:g}: the estimate ended farther from the plant's restoring forces than Θ̂_g = 0, "
+             "where it starts.", ""]
     if beta is not None:
         how = (f"chosen by the sweep {beta_sweep['betas']} on perturbed draws of S1 and S2 (seeds "
                f"{beta_sweep['seeds']}), not on the missions below" if beta_sweep else "fixed")
@@ -289,8 +302,8 @@ def _markdown(model_name, scen, ctrls, results, beta, beta_sweep, current_model=
     agree = compared = 0
     causes = []
     for s in scen:
-        lines += [f"## {s}", "", "| controller | " + " | ".join(J_NAMES) + " | diverged | settled | saturated |",
-                  "|---" * (len(J_NAMES) + 4) + "|"]
+        lines += [f"## {s}", "", "| controller | " + " | ".join(J_NAMES)
+                  + " | diverged | settled | saturated | Θ̂_g drift |", "|---" * (len(J_NAMES) + 5) + "|"]
         ours = {c: results[(s, c)][0].tolist() for c in ctrls}
         diverged = {c: results[(s, c)][1] for c in ctrls}
         paper = {c: PAPER.get((s, c)) for c in ctrls}
@@ -298,7 +311,7 @@ def _markdown(model_name, scen, ctrls, results, beta, beta_sweep, current_model=
             dag = "†" if diverged[c] else ""
             cells = [f"{_fmt(ours[c][j])}{dag} / {_fmt(paper[c][j] if paper[c] else None)}" for j in range(8)]
             lines.append(f"| {c} | " + " | ".join(cells) + f" | {str(diverged[c]).lower()} | "
-                         + _health_md(results[(s, c)], job) + " |")
+                         + _health_md(results[(s, c)], job, c) + " |")
         marks = []
         for j in range(8):
             bo, bp = _best(ours, j, diverged), _best(paper, j)
@@ -311,7 +324,7 @@ def _markdown(model_name, scen, ctrls, results, beta, beta_sweep, current_model=
             marks.append(f"{'✔' if ok else '✘'} {','.join(bo)} / {','.join(bp)}")
             if not ok and job is not None and not diverged[bp[0]]:
                 causes.append(f"- {s} " + _cause(job, s, j, bo, bp, ours))
-        lines.append("| best (ours / paper) | " + " | ".join(marks) + " | | | |")
+        lines.append("| best (ours / paper) | " + " | ".join(marks) + " | | | | |")
         lines.append("")
     lines.append(f"Best controller per column agrees with the paper in **{agree} of {compared}** columns.")
     lines.append("")

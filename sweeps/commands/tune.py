@@ -198,7 +198,7 @@ def _setup(args, cfg, say):
     tuning = Tuning(space, problems, objective, certified)
     robust = f", one plant draw per seed ({', '.join(model_unc)})" if model_unc else ""
     say(f"tuning {space.size} parameters of {cfg['controller']} on {', '.join(cfg['scenarios'])} "
-        f"({base.name}), {cfg['seeds']} seeds{robust}, {cfg['mode']} mode; compiling (or loading from the cache) ...")
+        f"({base.name}), {cfg['seeds']} seeds{robust}, {cfg['mode']} mode")
     return missions, space, objective, opt, tuning, holdout, base, dtype
 
 
@@ -221,6 +221,8 @@ def _run(args, cfg, store) -> int:
     from ..config.gains import write_gains_file
     from ..engine import tuning_programs as programs
     from ..output import model_info, plant_info, run_info
+    from ..progress import Progress, cache_hint
+    from .tune_report import start_changes, start_note
     say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
     t_all = time.perf_counter()
     out = store.path
@@ -235,14 +237,20 @@ def _run(args, cfg, store) -> int:
                     model_uncertainty=sorted(draws0) if draws0 else [])
     store.resolved = resolved
     w = jnp.asarray(cfg["weights"], dtype)
-    _, aux0 = programs.loss(missions, tuning)(jnp.asarray(theta0, dtype), data, w,
-                                              jnp.ones(len(tuning.problems), dtype), jnp.asarray(m0, dtype))
-    J0 = np.asarray(aux0["J_mean"], np.float64)
+    with Progress(say).phase(f"compiling the tuning loss and evaluating the starting gains ({cache_hint()})"):
+        _, aux0 = programs.loss(missions, tuning)(jnp.asarray(theta0, dtype), data, w,
+                                                  jnp.ones(len(tuning.problems), dtype), jnp.asarray(m0, dtype))
+        J0 = np.asarray(aux0["J_mean"], np.float64)
     l_ref = J0 @ np.asarray(cfg["weights"])
     if np.any(np.asarray(aux0["diverged"]) >= cfg["seeds"]) or not np.all(np.isfinite(l_ref)) or np.any(l_ref <= 0):
         raise UsageError("the starting gains diverge on every tuning seed (or give a zero loss): start from gains that run")
     say(f"  start: loss {float(np.sum(l_ref)):.5g} (smooth J, tuning seeds); "
         + ("margins " + ", ".join(f"{x:.3g}" for x in m0) if certified else "no stability certificate"))
+    start = space.gains(jnp.asarray(theta0, dtype))             # the tuner's start: history.csv's step 0
+    given = missions[0].gains.vehicle
+    note = start_note(start_changes(given, start))
+    if note:
+        say("  " + note)
     if cfg["pareto"]:
         from .tune_report import pareto
         return pareto(cfg, tuning, opt, data, missions, holdout, l_ref, J0, m0, out, args, say, dtype, resolved)
@@ -257,7 +265,7 @@ def _run(args, cfg, store) -> int:
     _write_gains(out / "gains.toml", missions[0].controller_name, tuned, missions[0].gains.joints, write_gains_file)
     from .tune_report import final_report, plot_history
     plot_history(out, history, certified)
-    report = final_report(cfg, tuning, missions, holdout, missions[0].gains.vehicle, tuned, objective, out, say,
+    report = final_report(cfg, tuning, missions, holdout, start, tuned, objective, out, say, given=given,
                           rollouts=len(history) * per_eval, loop_s=loop_s, t_start=t_all,
                           steps=len(history), stopped=stopped)
     if cfg["baselines"]:
@@ -281,6 +289,7 @@ def _loop(store, cfg, missions, tuning, opt, data, theta0, l_ref, m0, dtype, say
     from tuning import baselines, gradient
     from ..columns import TUNE_UNITS, write_units
     from ..engine import tuning_programs as programs
+    from ..progress import Eta, Progress, cache_hint
     state_path = store.path / "checkpoint.npz"
     resume = _resume(store, state_path)
     store.write_manifest(manifest)
@@ -299,10 +308,13 @@ def _loop(store, cfg, missions, tuning, opt, data, theta0, l_ref, m0, dtype, say
     per_step = baselines.rollouts_per_eval(tuning) * K
     step_fn = programs.step(missions, tuning, opt, programs.opt_settings(cfg), cfg["mode"], cfg["checkpoint"],
                             multi=K > 1)
-    reason, t_loop = None, time.perf_counter()
-    for rec in gradient.run(tuning, opt, step_fn, theta0, data, cfg["weights"], l_ref, m0, steps=cfg["steps"],
-                            patience=cfg["patience"], time_limit=cfg["time_limit"], state_path=state_path,
-                            resume=resume, dtype=dtype):
+    reason, t_loop, eta = None, time.perf_counter(), Eta(cfg["steps"] - len(history), cfg["time_limit"])
+    records = gradient.run(tuning, opt, step_fn, theta0, data, cfg["weights"], l_ref, m0, steps=cfg["steps"],
+                           patience=cfg["patience"], time_limit=cfg["time_limit"], state_path=state_path,
+                           resume=resume, dtype=dtype)
+    first = (f"step {len(history)}: tracing and compiling the tuning gradient ({cfg['mode']} mode, "
+             f"{cfg['seeds']} seeds x {len(tuning.problems)} scenario(s); {cache_hint()}) and taking the step")
+    for rec in Progress(say).first(records, first):
         lane = _lanes(rec, K)
         best = lane[int(np.argmin([np.nan_to_num(r["loss"], nan=np.inf) for r in lane]))]   # lowest loss now
         J = best["J"].mean(0) if len(tuning.problems) == 1 else best["J"].sum(0)
@@ -318,7 +330,7 @@ def _loop(store, cfg, missions, tuning, opt, data, theta0, l_ref, m0, dtype, say
         reason = rec["stop"]
         say(f"  step {rec['step']:4d}  loss {best['loss']:.5g}  penalty {best['penalty']:.3g}  "
             f"|g| {best['grad_norm']:.3g}  {rec['time_s']:.2f} s{'  (skipped: non-finite)' if best['skipped'] else ''}"
-            + (f"  (best of {K} starts)" if K > 1 else ""))
+            + (f"  (best of {K} starts)" if K > 1 else "") + f"  {eta.tick()}".rstrip())
     stopped = {"reason": reason, "message": STOPS[reason] + f" after {len(history)} steps"}
     say(f"  stopped: {stopped['message']}")
     return history, stopped, time.perf_counter() - t_loop

@@ -4,6 +4,8 @@ Pareto front. Files as listed in `sweeps/tune.py`."""
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import math
 import time
 
@@ -12,6 +14,7 @@ import numpy as np
 from ..columns import J_NAMES
 from ..output import write_json
 from ..plots import baselines_figure, pareto_figure, tune_history
+from ..progress import Progress
 
 plot_history = tune_history      # loss.png, margins.png; sweeps/tune.py imports it from here
 
@@ -42,32 +45,76 @@ def summarise(J, div, weights):
     return {**{n: float(x) for n, x in zip(J_NAMES, Jm)}, "loss": loss, "diverged": int(div.sum())}
 
 
-def exact_margins(vehicle, M_hat, eps_theta):
+@functools.cache
+def _margins():
+    """jit(`stability.margins`): one compiled program per process (eagerly, its Jacobi loop
+    compiles anew at every call)."""
+    import jax
     from uvms_jax import stability
-    mg = stability.margins(vehicle, M_hat, eps_theta)
+    return jax.jit(stability.margins)
+
+
+def exact_margins(vehicle, M_hat, eps_theta):
+    mg = _margins()(vehicle, M_hat, eps_theta)
     return {"m_1": float(mg.m_1), "m_2": float(mg.m_2), "m_3": float(mg.m_3), "r_star": float(mg.r_star)}
 
 
-def final_report(cfg, tuning, missions, holdout, initial, tuned, objective, out, say, *, rollouts, loop_s,
+START_WHY = ("the tuner works on log gains: a gain at its lower bound (β = 0) starts just above it (β at "
+             "1e-3), a tied group at the geometric mean of its entries, a value outside its bounds inside them")
+
+
+def start_changes(given, start) -> dict:
+    """{gain: {"given": values, "start": values}} of the gains whose value at the tuner's start
+    point (`GainSpace.gains(theta0)`) is not the one given (beyond float32 rounding): START_WHY."""
+    out = {}
+    for f in dataclasses.fields(given):
+        a, b = (np.asarray(getattr(g, f.name), np.float64) for g in (given, start))
+        if not np.allclose(a, b, rtol=1e-5, atol=0.0):
+            out[f.name] = {"given": a.tolist(), "start": b.tolist()}
+    return out
+
+
+def start_note(changes) -> str:
+    """One line on where the tuner starts when that is not at the given gains ('' when it is)."""
+    if not changes:
+        return ""
+    fmt = lambda v: f"{v:.4g}" if isinstance(v, float) else "[" + ", ".join(f"{x:.4g}" for x in v) + "]"
+    moved = "; ".join(f"{k} {fmt(v['given'])} -> {fmt(v['start'])}" for k, v in changes.items())
+    return f"the tuner starts at {moved} (given -> start: {START_WHY})"
+
+
+def final_report(cfg, tuning, missions, holdout, initial, tuned, objective, out, say, *, given, rollouts, loop_s,
                  t_start, steps, stopped=None):
-    """report.json / report.md: initial vs tuned on the held-out seeds. wall_s runs from
-    t_start (the start of the command, after imports) to the end of the held-out evaluation;
-    `stopped`: why the gradient loop ended ({"reason", "message"})."""
-    res = holdout_eval(missions, holdout, [initial, tuned])
+    """report.json / report.md: the tuner's start point `initial` (history.csv's step 0) vs tuned
+    on the held-out seeds, and the gains as `given` beside them where the start moved them
+    (`start_changes`). wall_s runs from t_start (the start of the command, after imports) to
+    the end of the held-out evaluation; `stopped`: why the gradient loop ended ({"reason", "message"})."""
+    changes = start_changes(given, initial)
+    with Progress(say).phase(f"held-out evaluation of the {'given, ' if changes else ''}starting and tuned gains "
+                             f"on {cfg['holdout']} seeds (exact metrics; its program compiles on first use)"):
+        res = holdout_eval(missions, holdout, [initial, tuned])
+        res_given = holdout_eval(missions, holdout, [given, given]) if changes else {}
     wall_s = time.perf_counter() - t_start
     rep = {"scenarios": {}, "weights": cfg["weights"], "holdout_seeds": cfg["holdout"],
            "tuning_seeds": cfg["seeds"], "steps": steps, "stopped": stopped, "rollouts": rollouts,
            "loop_s": loop_s, "wall_s": wall_s,
-           "initial_gains": _gains_dict(initial), "tuned_gains": _gains_dict(tuned)}
+           "initial_gains": _gains_dict(initial), "tuned_gains": _gains_dict(tuned),
+           "given_gains": _gains_dict(given), "start_changes": changes,
+           "initial_is": "the tuner's start point: history.csv's step 0 (--starts K: start 0)"
+                         + (f"; {START_WHY}" if changes else ", the gains as given")}
     for name, (J, div) in res.items():
         a, b = summarise(J[0], div[0], cfg["weights"]), summarise(J[1], div[1], cfg["weights"])
         rep["scenarios"][name] = {"initial": a, "tuned": b,
                                   "loss_change": (b["loss"] - a["loss"]) / a["loss"] if a["loss"] else math.nan}
+    if changes:
+        rep["given"] = {"scenarios": {name: summarise(J[0], div[0], cfg["weights"]) for name, (J, div) in res_given.items()}}
     if tuning.certified:
         M_hat = missions[0].nominal.M_hat
         rep["margins"] = {"initial": exact_margins(initial, M_hat, objective.eps_theta),
                           "tuned": exact_margins(tuned, M_hat, objective.eps_theta),
                           "r_max": objective.r_bound, "margin_fraction": objective.margin_fraction}
+        if changes:
+            rep["given"]["margins"] = exact_margins(given, M_hat, objective.eps_theta)
         rep["certified"] = bool(all(rep["margins"]["tuned"][k] > 0 for k in ("m_1", "m_2", "m_3"))
                                 and rep["margins"]["tuned"]["r_star"] <= objective.r_bound)
     write_json(out / "report.json", rep)
@@ -75,24 +122,28 @@ def final_report(cfg, tuning, missions, holdout, initial, tuned, objective, out,
              f"{steps} steps, {rollouts} rollouts, {loop_s:.1f} s in the gradient loop, {wall_s:.1f} s in all; "
              f"{cfg['holdout']} held-out seeds (exact metrics)"
              + (f"; stopped: {stopped['message']}" if stopped else ""), "",
+             "initial: the tuner's start point, history.csv's step 0"
+             + (f"; it is not the gains as given (the row 'given'): {start_note(changes)}." if changes else
+                ", the gains as given."), "",
              "| scenario | gains | " + " | ".join(J_NAMES) + " | loss | diverged |",
              "|---" * 12 + "|"]
     for name, r in rep["scenarios"].items():
-        for which in ("initial", "tuned"):
-            s = r[which]
+        rows = ([("given", rep["given"]["scenarios"][name])] if changes else []) + [(w, r[w]) for w in ("initial", "tuned")]
+        for which, s in rows:
             lines.append(f"| {name} | {which} | " + " | ".join(f"{s[j]:.4g}" for j in J_NAMES)
                          + f" | {s['loss']:.4g} | {s['diverged']} |")
         lines.append(f"| {name} | change | | | | | | | | | {100 * r['loss_change']:+.1f} % | |")
     if tuning.certified:
-        mg = rep["margins"]
+        mg = {**({"given": rep["given"]["margins"]} if changes else {}), **rep["margins"]}
         lines += ["", "| margins | m_1 | m_2 | m_3 | r* |", "|---|---|---|---|---|"]
-        for which in ("initial", "tuned"):
+        for which in ("given",) * bool(changes) + ("initial", "tuned"):
             x = mg[which]
             lines.append(f"| {which} | {x['m_1']:.4g} | {x['m_2']:.4g} | {x['m_3']:.4g} | {x['r_star']:.4g} |")
         lines.append(f"\nr* bound {mg['r_max']:.4g}; tuned gains certified: {rep['certified']}")
     (out / "report.md").write_text("\n".join(lines) + "\n")
     for name, r in rep["scenarios"].items():
-        say(f"  held-out {name}: loss {r['initial']['loss']:.5g} -> {r['tuned']['loss']:.5g} "
+        given_loss = f" (given gains {rep['given']['scenarios'][name]['loss']:.5g})" if changes else ""
+        say(f"  held-out {name}: loss {r['initial']['loss']:.5g}{given_loss} -> {r['tuned']['loss']:.5g} "
             f"({100 * r['loss_change']:+.1f} %), diverged {r['initial']['diverged']} -> {r['tuned']['diverged']}")
     if tuning.certified:
         t = rep["margins"]["tuned"]
@@ -129,7 +180,10 @@ def run_baselines(cfg, missions, tuning, holdout, data, w, l_ref, m0, history, p
     args = (tuning, batch_loss, data, w, jnp.asarray(l_ref, dtype), jnp.asarray(m0, dtype))
     best = {}
     for method in cfg["baselines"]:
-        recs, wall = _baseline(method, args, int(cfg["budget_factor"] * len(history) * per_eval), cfg, dtype)
+        budget = int(cfg["budget_factor"] * len(history) * per_eval)
+        with Progress(say).phase(f"{method}: {budget} rollouts of the same loss (the population program "
+                                 "compiles on first use)"):
+            recs, wall = _baseline(method, args, budget, cfg, dtype)
         xs, ys, ts = ([r[k] for r in recs] for k in ("rollouts", "best_loss", "time_s"))
         rows += [[method, r["generation"], r["rollouts"], r["best_loss"], r["time_s"]] for r in recs]
         curves[method] = (xs, ys, ts)

@@ -19,7 +19,9 @@ Statistics per gain set are over the NON-diverged seeds (NaN when all diverged):
 J{i}_mean/std/worst (worst = max), loss = J1 + ... + J6 likewise, `diverged` = count of
 diverged seeds, `settled` = count of settled seeds (`uvms_jax.health`), sat_<actuator>_mean
 = the mean fraction of the mission each actuator was saturated, and for the proposed
-controller margin_1..3, r_star of stability.margins with the mission's nominal M̂.
+controller margin_1..3, r_star of stability.margins with the mission's nominal M̂ and its
+estimate's health: theta_error_<i>_mean (Θ̂_g − Θ_g at the end), theta_drift_mean/_worst and
+theta_drifted = count of seeds whose estimate drifted (`uvms_jax.health`).
 """
 
 from __future__ import annotations
@@ -35,10 +37,14 @@ _PROGRAMS: dict = {}
 _COL = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)(?:\[(\d+)\])?$")
 
 
+THETA_STATS = [f"theta_error_{i}_mean" for i in range(1, 5)] + ["theta_drift_mean", "theta_drift_worst",
+                                                                 "theta_drifted"]     # the proposed controller's
+
+
 def stat_columns(controller: str, actuators=()) -> list:
     """The statistics columns of a gain set's row; `actuators`: `health.actuator_names(model)`."""
     cols = [f"{j}_mean" for j in J_NAMES] + [f"{j}_std" for j in J_NAMES] + [f"{j}_worst" for j in J_NAMES]
-    cols += ["loss_mean", "loss_std", "loss_worst", "diverged", "settled"]
+    cols += ["loss_mean", "loss_std", "loss_worst"] + THETA_STATS * (controller == "proposed") + ["diverged", "settled"]
     cols += [f"sat_{a}_mean" for a in actuators]
     if controller == "proposed":
         cols += MARGINS
@@ -116,9 +122,10 @@ def draws(mission, seeds: int, seed0: int = 0, spec=None):
     return jax.vmap(lambda k: scenarios.draw(mission.scenario, k, spec))(keys)
 
 
-def stats(J: np.ndarray, div: np.ndarray, h=None, steps=1, actuators=()) -> dict:
+def stats(J: np.ndarray, div: np.ndarray, h=None, steps=1, actuators=(), adaptive=False) -> dict:
     """Per-gain-set statistics of J (B, S, 8), div (B, S) over the non-diverged seeds; with
-    the health accumulators h (B, S, n_act + 2) also `settled` and sat_<actuator>_mean."""
+    the health accumulators h (B, S, n_act + 7) also `settled` and sat_<actuator>_mean, and
+    with `adaptive` (the proposed controller) THETA_STATS."""
     J = np.asarray(J, np.float64)
     ok = ~np.asarray(div, bool)
     vals = np.concatenate([J, J[..., :6].sum(-1, keepdims=True)], axis=-1)      # (B, S, 9)
@@ -143,6 +150,15 @@ def stats(J: np.ndarray, div: np.ndarray, h=None, steps=1, actuators=()) -> dict
             sat_mean = np.where(ok, sat, 0.0).sum(-1) / np.where(n[:, 0] > 0, n[:, 0], np.nan)
         for a, v in zip(actuators, sat_mean):
             out[f"sat_{a}_mean"] = v
+        if adaptive:
+            err, drift = health.estimate_error(h)                              # (4, B, S), (B, S)
+            with np.errstate(invalid="ignore"):
+                mean = lambda x: np.where(ok, x, 0.0).sum(-1) / np.where(n[:, 0] > 0, n[:, 0], np.nan)
+                for i, e in enumerate(err):
+                    out[f"theta_error_{i + 1}_mean"] = mean(e)
+                out["theta_drift_mean"] = mean(drift)
+                out["theta_drift_worst"] = np.where(n[:, 0] > 0, np.where(ok, drift, -np.inf).max(-1), np.nan)
+            out["theta_drifted"] = (ok & health.drifted(h)).sum(1)
     return out
 
 
@@ -177,14 +193,14 @@ def evaluate(mission, gain_table, columns, seeds: int, chunk: int, spec=None, se
             exe = prog.lower(vehicle, *rep).compile()
             on_compile and on_compile(time.perf_counter() - t0)
         J, div, marg, h = fetch(exe(vehicle, *rep))
-        st = stats(J[:b], div[:b], h[:b], steps, actuators)
+        st = stats(J[:b], div[:b], h[:b], steps, actuators, mission.controller_name == "proposed")
         marg = np.asarray(marg[:b], np.float64)
         out = []
         for r in range(b):
             row = {c: float(table[lo + r, j]) for j, c in enumerate(columns)}
             for c in cols:
                 if c in st:
-                    row[c] = int(st[c][r]) if c in ("diverged", "settled") else float(st[c][r])
+                    row[c] = int(st[c][r]) if c in ("diverged", "settled", "theta_drifted") else float(st[c][r])
                 else:
                     row[c] = float(marg[r, MARGINS.index(c)])
             out.append(row)
