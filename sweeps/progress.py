@@ -2,8 +2,8 @@
 program was compiled or came from the persistent compilation cache, and an ETA.
 
     progress = Progress(say)             # say: the command's print (None: --quiet, no lines)
-    with progress.phase("compiling the tuning gradient"):
-        ...          # '  compiling the tuning gradient ...', then on exit
+    with progress.phase("compiling the tuning gradient", cache_hint()):
+        ...          # '  compiling the tuning gradient (first run compiles; ...) ...', then on exit
                      # '  compiling the tuning gradient: done in 81.2 s (compiled in 78.0 s; cached for later runs)'
     for x in progress.first(items, "compiling the batch program"):   # the first item inside a phase
         ...
@@ -96,10 +96,10 @@ class Progress:
         self.say = say or (lambda *a: None)
 
     @contextlib.contextmanager
-    def phase(self, what: str):
-        """'  WHAT ...' on entry; '  WHAT: done in S s (what it compiled)' on a normal exit."""
+    def phase(self, what: str, note: str = ""):
+        """'  WHAT (NOTE) ...' on entry; '  WHAT: done in S s (what it compiled)' on a normal exit."""
         _listen()
-        self.say(f"  {what} ...")
+        self.say(f"  {what}" + (f" ({note})" if note else "") + " ...")
         compiles, t0 = Compiles(), time.perf_counter()
         _OPEN.append(compiles)
         try:
@@ -109,10 +109,10 @@ class Progress:
         note = compiles.note()
         self.say(f"  {what}: done in {time.perf_counter() - t0:.1f} s" + (f" ({note})" if note else ""))
 
-    def first(self, items, what: str):
-        """The items of an iterable, the first one (the one that compiles) taken inside phase `what`."""
+    def first(self, items, what: str, note: str = ""):
+        """The items of an iterable, the first one (the one that compiles) taken inside a phase."""
         it = iter(items)
-        with self.phase(what):
+        with self.phase(what, note):
             head = next(it, _END)
         if head is not _END:
             yield head

@@ -161,7 +161,7 @@ def test_simulate_says_what_it_compiles_and_reports_the_estimate(capsys, monkeyp
     out = capsys.readouterr().out.splitlines()
     what = "phoenix_2link S1 proposed, 40 periods: compiling and running the mission"
     assert any(line.startswith(f"  {what} (") and line.endswith(" ...") for line in out), out
-    assert any(re.fullmatch(rf"  {re.escape(what)} \(.*\): done in \d+\.\d s( \(.*\))?", line) for line in out), out
+    assert any(re.fullmatch(rf"  {re.escape(what)}: done in \d+\.\d s( \(.*\))?", line) for line in out), out
     met = json.loads((tmp_path / "a" / "metrics.json").read_text())
     want = health_cells(carry.health, False, 40, health.actuator_names(m.model), adaptive=True)
     assert {k: met[k] for k in want} == pytest.approx(want)

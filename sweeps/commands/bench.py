@@ -330,8 +330,8 @@ def run(args) -> int:
     for d in dtypes:
         dtype = np.float32 if d == "float32" else np.float64
         for b in batches:
-            with Progress(say).phase(f"{d} batch {b}: compiling the plant program ({cache_hint()}), "
-                                     f"then {args.repeats} timed runs of {args.steps} steps"):
+            with Progress(say).phase(f"{d} batch {b}: compiling the plant program, then {args.repeats} timed "
+                                     f"runs of {args.steps} steps", cache_hint()):
                 sps, cs, finite, ndev = measure_plant(model, b, dtype, args.steps, args.repeats,
                                                       args.integrator, args.substeps, flow)
             row = {"what": "plant", "dtype": d, "batch": b, "steps_per_s": sps, "compile_s": cs,
@@ -342,7 +342,7 @@ def run(args) -> int:
             say(_row_line(row))
     if args.closed_loop:
         with Progress(say).phase(f"closed loop: {args.cl_sets} sets x {args.cl_seeds} seeds x {args.cl_duration:g} s "
-                                 f"of S2 through the sweep engine ({cache_hint()}), then {args.cl_single} one by one"):
+                                 f"of S2 through the sweep engine, then {args.cl_single} one by one", cache_hint()):
             cl = measure_closed_loop(model, args.cl_sets, args.cl_seeds, args.cl_duration, args.cl_single,
                                      current_model=args.current_model)
         results.append({"what": "closed_loop", "dtype": "float32", "batch": cl["sets"] * cl["seeds"],

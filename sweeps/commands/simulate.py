@@ -95,8 +95,7 @@ def run(args) -> int:
         progress = Progress(None if args.quiet else (lambda s: print(s, flush=True)))
         t0 = time.perf_counter()
         with progress.phase(f"{mission.model.name} {args.scenario} {args.controller}, "
-                            f"{mission.scenario.steps} periods: compiling and running the mission "
-                            f"({cache_hint()})"):
+                            f"{mission.scenario.steps} periods: compiling and running the mission", cache_hint()):
             J, carry, traj = run_mission(mission, record=True, dist=dist)
             jax.block_until_ready(J)
         wall = time.perf_counter() - t0

@@ -104,7 +104,7 @@ class _Progress:
     def compiling(self, seconds):
         from ..progress import Progress, cache_hint
         if seconds is None:                  # the phase is open while the program compiles
-            self._phase = Progress(self.say).phase(f"compiling the batch program ({cache_hint()})")
+            self._phase = Progress(self.say).phase("compiling the batch program", cache_hint())
             self._phase.__enter__()
         else:
             self.compile_s = seconds

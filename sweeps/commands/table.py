@@ -199,7 +199,7 @@ def run(args) -> int:
         job = Job.make(model, scen, ctrls, betas, args.gains, args.duration, dtype, args.current_model, **plant)
         progress = Progress(say)
         t0 = time.perf_counter()
-        with progress.phase(f"compiling the table program ({job.n_lanes} missions as one program; {cache_hint()})"):
+        with progress.phase(f"compiling the table program of {job.n_lanes} missions", cache_hint()):
             inputs = job.arguments()
             compiled = job.program().lower(*inputs).compile()
         compile_s = time.perf_counter() - t0

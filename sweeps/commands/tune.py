@@ -237,7 +237,7 @@ def _run(args, cfg, store) -> int:
                     model_uncertainty=sorted(draws0) if draws0 else [])
     store.resolved = resolved
     w = jnp.asarray(cfg["weights"], dtype)
-    with Progress(say).phase(f"compiling the tuning loss and evaluating the starting gains ({cache_hint()})"):
+    with Progress(say).phase("compiling the tuning loss and evaluating the starting gains", cache_hint()):
         _, aux0 = programs.loss(missions, tuning)(jnp.asarray(theta0, dtype), data, w,
                                                   jnp.ones(len(tuning.problems), dtype), jnp.asarray(m0, dtype))
         J0 = np.asarray(aux0["J_mean"], np.float64)
@@ -312,9 +312,9 @@ def _loop(store, cfg, missions, tuning, opt, data, theta0, l_ref, m0, dtype, say
     records = gradient.run(tuning, opt, step_fn, theta0, data, cfg["weights"], l_ref, m0, steps=cfg["steps"],
                            patience=cfg["patience"], time_limit=cfg["time_limit"], state_path=state_path,
                            resume=resume, dtype=dtype)
-    first = (f"step {len(history)}: tracing and compiling the tuning gradient ({cfg['mode']} mode, "
-             f"{cfg['seeds']} seeds x {len(tuning.problems)} scenario(s); {cache_hint()}) and taking the step")
-    for rec in Progress(say).first(records, first):
+    first = f"step {len(history)}: tracing and compiling the tuning gradient and taking the step"
+    note = f"{cfg['mode']} mode, {cfg['seeds']} seeds x {len(tuning.problems)} scenario(s); {cache_hint()}"
+    for rec in Progress(say).first(records, first, note):
         lane = _lanes(rec, K)
         best = lane[int(np.argmin([np.nan_to_num(r["loss"], nan=np.inf) for r in lane]))]   # lowest loss now
         J = best["J"].mean(0) if len(tuning.problems) == 1 else best["J"].sum(0)
