@@ -241,3 +241,25 @@ def test_gains_file_and_sweep_design_name_the_users_gains(tmp_path):
     d.write_text(body.replace("K_pos[2]", "K_s"))
     with pytest.raises(UsageError, match=r"unknown parameter 'K_s' \(gains of this controller: K_pos\[i\]"):
         parse(d)
+
+
+def test_montecarlo_runs_a_users_controller_beside_a_builtin(capsys, tmp_path):
+    """--controllers pid,FILE.py:ATTR: the user's controller is a member of the one Monte
+    Carlo program, on the same draws, its rows named by its spec's name; a name clash and a
+    bad reference exit 2."""
+    import csv
+    out = tmp_path / "mc"
+    rc, _, err = run(capsys, "montecarlo", "--controllers", f"pid,{CASCADE_REF}", "--model", MODEL,
+                     "--scenario", "S1", "--samples", "2", "--duration", "0.05", "--out", out, "--quiet")
+    assert rc == 0, err
+    rows = list(csv.DictReader(open(out / "samples.csv")))
+    assert [r["controller"] for r in rows] == ["pid", "pid", "cascade_pid", "cascade_pid"]
+    assert rows[0]["mass_scale"] == rows[2]["mass_scale"] and rows[1]["mass_scale"] == rows[3]["mass_scale"]
+    assert rows[0]["J1"] != rows[2]["J1"] and all(r["diverged"] == "false" for r in rows)
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary["by_controller"]) == {"pid", "cascade_pid"}
+    rc, _, err = run(capsys, "montecarlo", "--controllers", f"{CASCADE_REF},{CASCADE_REF}", "--model", MODEL,
+                     "--out", tmp_path / "x")
+    assert rc == 2 and "named 'cascade_pid', as another one" in err
+    rc, _, err = run(capsys, "montecarlo", "--controllers", "pid,nope.py:c", "--model", MODEL, "--out", tmp_path / "y")
+    assert rc == 2 and "--controllers nope.py: no such file" in err and not (tmp_path / "y").exists()

@@ -79,10 +79,11 @@ class Study:
     samples: int
     seed: int
     failure: dict             # {J name: threshold}
-    controllers: list
+    controllers: list         # names (a user's controller: its name; `refs` maps it to its --controller)
     plant: dict = dataclasses.field(default_factory=dict)     # build()'s control_dt, substeps, delay, sensors
     gain_files: list = dataclasses.field(default_factory=lambda: [None])    # --gains, one per gain set
     gain_names: list = dataclasses.field(default_factory=lambda: [""])      # the sets' names (gain_sets_of)
+    refs: dict = dataclasses.field(default_factory=dict)    # {name: --controller reference} of users' controllers
 
     @staticmethod
     def from_args(args) -> "Study":
@@ -105,7 +106,8 @@ class Study:
         files, names = gain_sets_of(args.gains)
         for f in filter(None, files):
             read_toml(f, "gains")           # a missing or bad file exits here, before any work
-        return Study(unc, samples, seed, failure, controllers_of(args, CONTROLLERS), plant_args(args), files, names)
+        ctrls, refs = controllers_of(args, CONTROLLERS)
+        return Study(unc, samples, seed, failure, ctrls, plant_args(args), files, names, refs)
 
     def resolved(self, args, model, plant=None) -> dict:
         return {**(plant or {}), "scenario": args.scenario, "controllers": self.controllers, "gains": args.gains,
@@ -139,12 +141,16 @@ def run(args) -> int:
         values = draw_model_values(study.unc, study.samples, np.random.default_rng(study.seed))
         spec = scenarios.DisturbanceSpec(**{k: study.unc[k][1]["value"] for k in DIST_KEYS if k in study.unc})
         scn = scenario_of(args, dtype)                          # --scenario's name or --mission's Scenario
-        sets = [{c: build(base, scn, c, f, args.duration, dtype, args.current_model, **study.plant)
-                 for c in CONTROLLERS} for f in study.gain_files]
+        sets = [{c: build(base, scn, study.refs.get(c, c), f, args.duration, dtype, args.current_model, **study.plant)
+                 for c in CONTROLLERS + tuple(study.refs)} for f in study.gain_files]
+        for c in study.refs:
+            if sets[0][c].vehicle.kind != "vehicle":
+                raise UsageError(f"--controllers {study.refs[c]}: uvms montecarlo runs vehicle controllers "
+                                 f"(kind 'vehicle', beside the joint PID), not kind {sets[0][c].vehicle.kind!r}")
         missions, multi = sets[0], len(sets) > 1
         plant = plant_info(missions[study.controllers[0]])
         actuators = health.actuator_names(missions[study.controllers[0]].model)
-        flags = ["settled"] + sat_columns(actuators) + TAIL + THETA * ("proposed" in study.controllers)
+        flags = ["settled"] + sat_columns(actuators) + TAIL + THETA        # empty but for the proposed controller
         header = ["sample", "controller"] + ["gains"] * multi + value_columns(values) + J_NAMES + ["loss", "diverged", "failed"] + flags
         store.resolved = study.resolved(args, base, plant)
         done = store.table("samples.csv", header)
@@ -229,8 +235,11 @@ def gain_sets_of(text):
 
 
 def controllers_of(args, known):
-    """The controllers named by --controllers or its synonym --controller (comma-separated;
-    default proposed); giving both, naming none, an unknown name or a repeat is a UsageError."""
+    """(names, {name: reference} of the users' controllers) named by --controllers or its
+    synonym --controller (comma-separated; default proposed): built-ins by name, a user's by
+    FILE.py:ATTR, module:ATTR or entry point (`config.controllers`); giving both, naming none,
+    an unknown name or a repeat is a UsageError."""
+    from ..config.controllers import resolve
     given = [(f, getattr(args, f.lstrip("-").replace("-", "_"), None)) for f in ("--controllers", "--controller")]
     given = [(f, v) for f, v in given if v is not None]
     if len(given) == 2:
@@ -239,9 +248,20 @@ def controllers_of(args, known):
     ctrls = [c.strip() for c in text.split(",") if c.strip()]
     if not ctrls:
         raise UsageError(f"{flag}: name at least one controller (choose from {', '.join(known)})")
+    names, refs = [], {}
     for c in ctrls:
-        if c not in known:
-            raise UsageError(f"{flag}: unknown controller {c!r} (choose from {', '.join(known)})")
-    if len(set(ctrls)) != len(ctrls):
+        try:
+            entry = resolve(c)
+        except UsageError as e:
+            text_e = str(e)
+            raise UsageError(f"{flag} {text_e[len('--controller '):]}" if text_e.startswith("--controller ")
+                             else f"{flag}: {text_e}") from None
+        if not entry.builtin:
+            if entry.name in known or entry.name in refs:
+                raise UsageError(f"{flag}: the controller {c} is named {entry.name!r}, as another one; "
+                                 "give it another Controller.name")
+            refs[entry.name] = c
+        names.append(entry.name)
+    if len(set(names)) != len(names):
         raise UsageError(f"{flag}: a controller is named twice ({text})")
-    return ctrls
+    return names, refs
