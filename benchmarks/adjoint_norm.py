@@ -52,7 +52,7 @@ def measure(a) -> dict:
     from uvms_jax.metrics import metrics_final
     from sweeps.config.uncertainty import disturbance_spec
     from sweeps.engine.batch import draws
-    from sweeps.engine.mission import build
+    from sweeps.config.job import build
     from tuning.objective import DEFAULT_WEIGHTS
 
     m = build(U.load_preset(), a.scenario, "proposed", a.gains, None, jnp.float32)

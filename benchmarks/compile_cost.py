@@ -58,7 +58,7 @@ def _grad_program(model, duration):
     import jax
     import jax.numpy as jnp
     from sweeps.engine.batch import draws
-    from sweeps.engine.mission import build
+    from sweeps.config.job import build
     try:                                     # older commits kept it in sweeps.commands.tune
         from sweeps.commands.tune import disturbance_spec
     except ImportError:
@@ -98,7 +98,8 @@ def main():
     import jax.numpy as jnp
     import uvms_jax as U
     from sweeps.commands import bench
-    from sweeps.engine.mission import build, runner
+    from sweeps.engine.mission import runner
+    from sweeps.config.job import build
 
     f32 = jnp.float32
     model = U.load_preset()
@@ -120,9 +121,9 @@ def main():
                                       mis.planner_params, None), a.repeats)
             rate = mis.scenario.steps / run
         elif name == "table":
-            from sweeps.commands import table
-            job = table.Job.make(model, ("S1", "S2", "S3"), ("pid", "smc", "robust", "proposed"),
-                                 [0.0, 0.001, 0.01, 0.1], None, a.duration, f32)
+            from sweeps.config.job import table_job
+            job = table_job(model, ("S1", "S2", "S3"), ("pid", "smc", "robust", "proposed"),
+                            [0.0, 0.001, 0.01, 0.1], None, a.duration, f32)
             fn, args = job.program(), job.arguments()
             lo, co, run = _timed(fn, args, a.repeats)
             rate = job.n_lanes * job.steps / run

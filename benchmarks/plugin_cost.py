@@ -18,7 +18,7 @@ controller (`docs/examples/controllers/cascade_pid.py:controller`, the docs' wor
            "cascade_lib" (resolve gives Entry.source "built-in"), as a built-in of the
            library is registered and resolved
 
-Both arms then go through the same engine (`sweeps.engine.mission.build`, `runner`,
+Both arms then go through the same engine (`sweeps.config.job.build`, `sweeps.engine.mission.runner`,
 `sweeps.engine.batch.evaluate`): the default preset (phoenix_smart3s), float32, one device,
 no persistent compilation cache (`sweeps.engine.cache.configure(no_cache=True)`), and the
 in-process caches (`jax.clear_caches()`, `mission._RUNNERS`, `batch._PROGRAMS`) cleared
@@ -106,7 +106,8 @@ def _entries():
 def mission_once(model, entry, runs, dtype):
     """{lower_s, compile_s, run_s, steps_per_s} of the 50 s S2 mission of `entry`."""
     import jax
-    from sweeps.engine.mission import build, runner
+    from sweeps.engine.mission import runner
+    from sweeps.config.job import build
     mis = build(model, "S2", entry, None, 50.0, dtype)
     args = (mis.gains, mis.scenario, mis.model, mis.nominal, mis.q0, mis.planner_params, None, mis.sensors)
     _clear()
@@ -137,7 +138,7 @@ def sweep_program_sha1(model, entry, table, columns, duration, dtype):
     lowered on the first chunk as `batch.evaluate` lowers it; not compiled)."""
     from sweeps.engine import batch
     from sweeps.engine.devices import batch_mesh, replicate, shard_leading
-    from sweeps.engine.mission import build
+    from sweeps.config.job import build
     mis = build(model, "S2", entry, None, duration, dtype)
     chunk = min(256, table.shape[0])
     _clear()
@@ -153,7 +154,7 @@ def sweep_program_sha1(model, entry, table, columns, duration, dtype):
 def sweep_once(model, entry, table, columns, duration, dtype):
     """{compile_s, run_s, steps_per_s, missions_per_s} of one sweep-engine pass."""
     from sweeps.engine import batch
-    from sweeps.engine.mission import build
+    from sweeps.config.job import build
     mis = build(model, "S2", entry, None, duration, dtype)
     n = table.shape[0]
     chunk = min(256, n)

@@ -84,7 +84,7 @@ def main():
     import jax.numpy as jnp
     import numpy as np
     import uvms_jax as U
-    from sweeps.engine.mission import build
+    from sweeps.config.job import build
 
     table = np.exp(np.linspace(np.log(500.0), np.log(8000.0), a.sets))[:, None]
     base = build(U.load_preset(), "S2", "proposed", None, a.duration, jnp.float32)

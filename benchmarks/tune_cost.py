@@ -56,7 +56,7 @@ def measure(a, seeds):
     import uvms_jax as U
     from sweeps.engine.batch import draws
     from sweeps.engine.compile_options import fast
-    from sweeps.engine.mission import build
+    from sweeps.config.job import build
     from sweeps.config.uncertainty import disturbance_spec
     from tuning import gradient
     from tuning.objective import Objective, Tuning, margins_of, problem_from_mission

@@ -74,7 +74,7 @@ def mission(preset=None, model=None, scenario="S2", controller="proposed", gains
     import jax.numpy as jnp
     import uvms_jax
     from .config.models import resolve_model
-    from .engine.mission import build
+    from .config.job import build
     if isinstance(model, uvms_jax.Model):
         if preset is not None:
             raise UsageError("give preset or model, not both")

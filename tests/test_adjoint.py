@@ -49,7 +49,7 @@ def test_simulate_clips_the_carry_of_every_period_only_when_asked():
     from pathlib import Path
     import uvms_jax as U
     from sweeps.engine.batch import draws
-    from sweeps.engine.mission import build
+    from sweeps.config.job import build
     from tuning.objective import problem_from_mission, rollouts
     from tuning.params import GainOption, GainSpace
     model = U.load_model_file(str(Path(__file__).parent / "models" / "phoenix_2link.toml"))

@@ -97,7 +97,7 @@ def test_bench_help_states_its_defaults():
 
 def test_closed_loop_seeds_are_distinct_draws():
     from sweeps.engine import batch
-    from sweeps.engine.mission import build
+    from sweeps.config.job import build
     m = build(u.load_model_file(MODEL), "S2", "proposed", None, 1.0, jnp.float32)
     d = batch.draws(m, 4, 0, bench.cl_spec())
     phases, scales = np.asarray(d.current_phase), np.asarray(d.current_scale)

@@ -81,7 +81,8 @@ def test_simulate_seed_draws_the_uncertainty_spreads(capsys, tmp_path):
     import jax.numpy as jnp
     import uvms_jax
     from uvms_jax import scenarios
-    from sweeps.engine.mission import build, run as run_mission
+    from sweeps.engine.mission import run as run_mission
+    from sweeps.config.job import build
     unc = tmp_path / "unc.toml"
     unc.write_text(UNC)
     rc, _, err = run(capsys, "simulate", "--model", MODEL, "--scenario", "S1", "--duration", "0.2",
@@ -107,7 +108,8 @@ def test_simulate_current_model_reaches_the_mission(capsys, tmp_path):
     import jax.numpy as jnp
     import uvms_jax
     from uvms_jax import scenarios
-    from sweeps.engine.mission import build, run as run_mission
+    from sweeps.engine.mission import run as run_mission
+    from sweeps.config.job import build
     (tmp_path / "unc.toml").write_text("[uncertainty.gm_sigma]\nvalue = 0.3\n")
     rc, _, err = run(capsys, "simulate", "--model", MODEL, "--scenario", "S1", "--duration", "0.2",
                      "--uncertainty", str(tmp_path / "unc.toml"), "--current-model", "relative",

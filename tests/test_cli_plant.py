@@ -111,7 +111,7 @@ def test_build_and_api_take_the_settings_and_a_sensors_spec():
     from sweeps import api
     from sweeps.cli import UsageError
     from sweeps.engine import batch
-    from sweeps.engine.mission import build
+    from sweeps.config.job import build
     model = uvms_jax.load_model_file(MODEL)
     spec = sensors.make(2, position=dict(noise=0.1, delay=0.1))
     m = api.mission(model=model, scenario="S1", controller="pid", duration=0.1, control_dt=0.05, substeps=3,

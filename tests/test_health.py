@@ -15,7 +15,8 @@ import pytest
 import uvms_jax as u
 from uvms_jax import health, scenarios
 from sweeps.columns import health_cells
-from sweeps.engine.mission import build, run
+from sweeps.engine.mission import run
+from sweeps.config.job import build
 
 MODEL = Path(__file__).parent / "models" / "phoenix_2link.toml"      # the two-link plumbing model
 

@@ -2,6 +2,8 @@
 
 * no import cycle among the project's modules (a function-level import counts too);
 * no upward import: `uvms_jax` imports neither `tuning` nor `sweeps`, `tuning` not `sweeps`;
+* data flows one way in `sweeps`: `config/` resolves flags and files, `engine/` imports
+  nothing from `config/` (it is given resolved missions and reads no file);
 * no function over 80 lines and no file over 450 lines outside tests;
 * every module's docstring says what it is for."""
 
@@ -57,6 +59,12 @@ GRAPH = {n: _imports(n, f) for n, f in MODULES.items()}
 def test_no_upward_import():
     bad = [(a, b) for a, deps in GRAPH.items() for b in deps
            if LAYER[b.split(".")[0]] > LAYER[a.split(".")[0]]]
+    assert not bad, bad
+
+
+def test_engine_imports_nothing_from_config():
+    bad = [(a, b) for a, deps in GRAPH.items() if a.startswith("sweeps.engine")
+           for b in deps if b.startswith("sweeps.config")]
     assert not bad, bad
 
 

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import uvms_jax as u
-from sweeps.engine import mission
+from sweeps.config import job as mission
 
 MODEL = Path(__file__).parent / "models" / "phoenix_2link.toml"
 

@@ -68,7 +68,8 @@ def test_s1_s3_files_through_build_give_the_registry_J():
     file runs to J1..J8 identical to --scenario S2's (float64; one compiled program, the
     second run reuses the first's)."""
     import uvms_jax as u
-    from sweeps.engine.mission import build, run as run_mission
+    from sweeps.engine.mission import run as run_mission
+    from sweeps.config.job import build
     model = u.load_model_file(MODEL)
     for name, f in FILES.items():
         kw = dict(duration=0.3, dtype=jnp.float64, current_model="relative", control_dt=0.02, substeps=2)
@@ -358,7 +359,7 @@ def test_bad_mission_files_exit_2_with_one_line(capsys, tmp_path, monkeypatch, t
     (tmp_path / "nan.csv").write_text("t,x,y,z\n0,0,0,0\n1,nan,0,0\n")
     (tmp_path / "back.csv").write_text("t,x,y,z\n0,0,0,0\n1,1,0,0\n1,2,0,0\n")
     (tmp_path / "m.toml").write_text(text if "[mission]" in text else "[mission]\nname = \"bad\"\n" + text)
-    from sweeps.engine import mission as engine
+    from sweeps.config import job as engine
     monkeypatch.setattr(engine, "build", lambda *a, **k: pytest.fail("compiled"))   # fails before build
     rc, _, err = run(capsys, "simulate", "--mission", str(tmp_path / "m.toml"), "--model", MODEL,
                      "--out", str(tmp_path / "out"))

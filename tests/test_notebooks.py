@@ -28,13 +28,14 @@ F32 = dict(rtol=2e-4, atol=1e-6)       # float32 missions of 30 steps vs another
 def _missions_loss(gains_vehicle, scenario, duration, seeds, spec, model=None, **plant):
     """Mean over seeds of J1 + ... + J6 (and the J's) of one proposed mission per seed on the
     default preset (or the model file `model`, with the `plant` settings control_dt,
-    substeps, delay, sensors of `mission.build`), float32, through `sweeps.engine.mission.run`
+    substeps, delay, sensors of `config.job.build`), float32, through `sweeps.engine.mission.run`
     (not the batch/tuning engines)."""
     import jax
     import jax.numpy as jnp
     import uvms_jax as u
     from uvms_jax import scenarios
-    from sweeps.engine.mission import build, run
+    from sweeps.engine.mission import run
+    from sweeps.config.job import build
     m = build(u.load_preset() if model is None else u.load_model_file(model), scenario, "proposed", None,
               duration, jnp.float32, **plant)
     if gains_vehicle is not None:
@@ -97,7 +98,7 @@ def check_tune_s2(ns, tmp_path):
 
 def check_realistic_plant(ns, tmp_path):
     """The realistic-plant tuning's held-out losses are those of one realistic mission per
-    held-out seed (lag, 20 Hz, delay, sensors through `mission.build`); every Monte Carlo ran
+    held-out seed (lag, 20 Hz, delay, sensors through `config.job.build`); every Monte Carlo ran
     on the realistic plant."""
     from sweeps.config.uncertainty import DEFAULT, DIST_KEYS
     from sweeps.commands.tune import HOLDOUT_OFFSET

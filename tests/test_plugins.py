@@ -106,7 +106,8 @@ def test_one_controller_by_file_module_and_entry_point(tmp_path, monkeypatch):
     """The three references give the same controller (same gains, same spec) and the same
     J1..J8 over a short mission."""
     from sweeps.config.controllers import resolve
-    from sweeps.engine.mission import build, run as run_mission
+    from sweeps.engine.mission import run as run_mission
+    from sweeps.config.job import build
     import uvms_jax as u
     monkeypatch.syspath_prepend(str(CASCADE.parent))
     monkeypatch.syspath_prepend(str(_dist(tmp_path)))
@@ -191,13 +192,24 @@ def test_the_compile_counter_counts():
     assert _compiles(lambda: jax.jit(lambda x: x * 3.25 + 0.5)(1.0)) >= 1
 
 
+@pytest.fixture(scope="module")
+def eager_warm(tmp_path_factory):
+    """A good controller checked once: the small eager programs of loading the model and its
+    nominal model are compiled, so that what a violation compiles afterwards is counted."""
+    f = tmp_path_factory.mktemp("warm") / "ok.py"
+    f.write_text(CONTRACT.format(**CONTRACT_OK))
+    assert main(["check-controller", f"{f}:controller", "--model", MODEL, "--quiet"]) == 0
+
+
 @pytest.mark.parametrize("case", sorted(VIOLATIONS))
-def test_contract_violations_exit_2_before_compiling(capsys, tmp_path, case):
+def test_contract_violations_exit_2_before_compiling(capsys, tmp_path, case, eager_warm, monkeypatch):
     change, needle = VIOLATIONS[case]
     needle = needle.replace("{f}", jax.numpy.zeros(()).dtype.name)      # the default float dtype of the tests
     f = tmp_path / f"c_{case}.py"
     f.write_text(CONTRACT.format(**{**CONTRACT_OK, **change}))
     out_dir = tmp_path / "out"
+    from sweeps.engine import mission
+    monkeypatch.setattr(mission, "runner", lambda *a, **k: pytest.fail("a mission program was built"))
     result = {}
     n = _compiles(lambda: result.update(rc=main(["simulate", "--controller", f"{f}:controller", "--model", MODEL,
                                                  "--duration", "0.1", "--out", str(out_dir)])))
@@ -221,7 +233,7 @@ def test_a_good_controller_passes_the_check(capsys, tmp_path):
 def test_gains_file_and_sweep_design_name_the_users_gains(tmp_path):
     import uvms_jax as u
     from sweeps.config.design import parse
-    from sweeps.engine.mission import build
+    from sweeps.config.job import build
     model = u.load_model_file(MODEL)
     g = tmp_path / "gains.toml"
     g.write_text("[cascade_pid]\nK_vel = 3.0\ni_max = 0.2\n[joints]\nKp_q = 100\n")

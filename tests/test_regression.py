@@ -11,7 +11,8 @@ import pytest
 import uvms_jax as u
 from uvms_jax import scenarios
 from uvms_jax.rollout import simulate
-from sweeps.engine.mission import build, run
+from sweeps.engine.mission import run
+from sweeps.config.job import build
 
 # Measured on 2026-12-15 in float64 (commit of this change), one pin per current model. The
 # tolerance allows for floating-point reassociation across XLA versions and CPUs over 5000

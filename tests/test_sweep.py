@@ -146,7 +146,7 @@ def full_run(tmp_path_factory):
 def test_chunks_one_program_padding_and_stats(full_run):
     import jax.numpy as jnp
     from sweeps.engine import batch
-    from sweeps.engine.mission import build
+    from sweeps.config.job import build
     import uvms_jax
     d, traces = full_run
     assert traces == 1                               # 3 chunks, one trace / compile

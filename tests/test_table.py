@@ -11,6 +11,7 @@ import pytest
 
 import uvms_jax as u
 from conftest import check_golden
+from sweeps.config import job as config_job
 from sweeps.engine import mission
 from sweeps.commands import table
 from sweeps.cli import main
@@ -23,7 +24,7 @@ BETAS = [0.0, 0.1]
 @pytest.fixture(scope="module")
 def job_results():
     model = u.load_model_file(MODEL)
-    job = table.Job.make(model, ("S1", "S2", "S3"), mission.CONTROLLERS, BETAS, None, DURATION, jnp.float32)
+    job = config_job.table_job(model, ("S1", "S2", "S3"), mission.CONTROLLERS, BETAS, None, DURATION, jnp.float32)
     return model, job, job.run()
 
 
@@ -42,7 +43,7 @@ def test_a_lane_equals_the_mission_run_alone(job_results, scn, ctrl):
     """The switch controller and the stacked (mixed-kind) scenario change nothing: each lane
     gives the J's of its mission compiled on its own (S3: the planner and the tip metrics)."""
     model, _, lanes = job_results
-    m = mission.build(model, scn, ctrl, None, DURATION, jnp.float32)
+    m = config_job.build(model, scn, ctrl, None, DURATION, jnp.float32)
     J_alone, carry, _ = mission.run(m, record=False)
     J_lane, diverged, h_lane = lanes[(scn, ctrl, 0.0 if ctrl == "proposed" else None)]
     assert not diverged

@@ -26,7 +26,7 @@ from conftest import check_golden
 from sweeps.engine.batch import draws
 from sweeps.cli import main
 from sweeps.config.gains import read_gains_file
-from sweeps.engine.mission import build
+from sweeps.config.job import build
 from tuning import gradient
 from tuning.objective import Objective, Tuning, margins_of, problem_from_mission
 from tuning.params import GainOption, GainSpace, TuningError

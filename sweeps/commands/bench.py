@@ -218,7 +218,8 @@ def measure_closed_loop(model, sets, seeds, duration, single, dtype=np.float32, 
     import jax
     import jax.numpy as jnp
     from ..engine import batch
-    from ..engine.mission import build, run as run_mission, runner
+    from ..engine.mission import run as run_mission, runner
+    from ..config.job import build
     t0 = time.perf_counter()
     m = build(model, "S2", "proposed", None, duration, dtype, current_model)
     table = np.linspace(1000.0, 4000.0, sets)[:, None]

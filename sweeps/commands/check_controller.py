@@ -42,7 +42,7 @@ def _shape(g, n):
 def run(args) -> int:
     import jax
     import jax.numpy as jnp
-    from ..engine.mission import build
+    from ..config.job import build
     model = resolve_model(args)
     dtype = jnp.float64 if args.x64 else jnp.float32
     m = build(model, args.scenario, args.controller, args.gains, 1.0, dtype)   # checks spec and contract

@@ -99,9 +99,9 @@ def plant_flags(p: argparse.ArgumentParser):
 
 
 def check_plant(control_dt=None, substeps=None, delay=None, duration=None) -> dict:
-    """The scenario overrides of the plant flags (`engine.mission.plant_settings`): a
+    """The scenario overrides of the plant flags (`config.job.plant_settings`): a
     UsageError naming the flag before anything is compiled."""
-    from ..engine.mission import plant_settings
+    from ..config.job import plant_settings
     return plant_settings(control_dt, substeps, delay, duration)
 
 

@@ -129,7 +129,8 @@ def run(args) -> int:
     from ..columns import TAIL, THETA, drift_tolerance, health_cells, sat_columns, settle_tolerance, write_units
     from ..progress import Eta, Progress
     from ..config.gains import as_tables
-    from ..engine.mission import CONTROLLERS, build
+    from ..engine.mission import CONTROLLERS
+    from ..config.job import build
     from ..output import model_info, plant_info, run_info
     from ..store import Store, check_out, process_out
     study = Study.from_args(args)

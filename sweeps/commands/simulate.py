@@ -78,7 +78,8 @@ def run(args) -> int:
     from ..config.controllers import out_label
     from ..config.gains import as_tables
     from ..config.mission_args import mission_info, scenario_of
-    from ..engine.mission import build, run as run_mission
+    from ..engine.mission import run as run_mission
+    from ..config.job import build
     from ..config.uncertainty import disturbance_spec
     from ..store import Store, check_out
     out = check_out(args.out or f"runs/simulate-{args.scenario}-{out_label(args.controller)}")

@@ -126,7 +126,7 @@ def run(args) -> int:
     from ..columns import SWEEP_UNITS, drift_tolerance, settle_tolerance, write_units
     from ..config.design import check_params
     from ..config.gains import as_tables
-    from ..engine.mission import build
+    from ..config.job import build
     from ..output import model_info, plant_info, run_info
     from ..store import Store, check_out, process_out
     t_start = time.perf_counter()

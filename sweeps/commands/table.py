@@ -31,6 +31,7 @@ from ..columns import J_NAMES, TAIL, THETA, drift_tolerance, health_cells, sat_c
 from ..errors import UsageError
 from ..config.paper import PAPER
 from ..engine.mission import CONTROLLERS, SCENARIOS
+from ..config.job import table_job
 from ..engine.table import BETA_SCENARIOS, BETA_SEEDS, BETA_SPREAD, Job  # noqa: F401  (the job and its β draws)
 from ..output import model_info, plant_info, run_info
 from ..progress import Progress, cache_hint
@@ -196,7 +197,7 @@ def run(args) -> int:
         t_start = time.perf_counter()
         say(f"uvms table: {model.name}, scenarios {','.join(scen)}, controllers {','.join(ctrls)}, "
             f"current model {current_model}")
-        job = Job.make(model, scen, ctrls, betas, args.gains, args.duration, dtype, args.current_model, **plant)
+        job = table_job(model, scen, ctrls, betas, args.gains, args.duration, dtype, args.current_model, **plant)
         progress = Progress(say)
         t0 = time.perf_counter()
         with progress.phase(f"compiling the table program of {job.n_lanes} missions", cache_hint()):

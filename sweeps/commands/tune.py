@@ -166,7 +166,7 @@ def _setup(args, cfg, say):
     from tuning.objective import Objective, Tuning, problem_from_mission
     from tuning.params import GainSpace, GainOption, TuningError
     from ..engine.batch import draws
-    from ..engine.mission import build
+    from ..config.job import build
     from ..config.uncertainty import robust_spec
     dtype = jnp.float64 if args.x64 else jnp.float32
     base = resolve_model(args)

@@ -52,7 +52,7 @@ def looks_like(data: dict):
             return kind
     if keys and keys <= set(GAINS):
         return "gains"
-    if keys & {"tip", "joints", "current", "initial"}:
+    if keys & {"tip", "current", "initial"}:      # [joints] alone: a gains file of a user's controller too
         return "mission"
     if keys & {"vehicle", "arm", "model"}:
         return "model"

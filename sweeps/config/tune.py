@@ -63,7 +63,7 @@ def resolve(args) -> dict:
         v = cfg[k]
         if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0)):
             raise UsageError(f"--{k.replace('_', '-')} must be a positive number, got {v!r}")
-    from ..engine.mission import plant_settings
+    from .job import plant_settings
     plant_settings(cfg["control_dt"], cfg["substeps"], cfg["delay"], cfg["duration"])
     for k, read in (("sensors", read_tables), ("uncertainty", read_spec)):
         if cfg[k] is not None:                       # a missing or malformed file fails here, before any work

@@ -10,7 +10,7 @@ import dataclasses
 
 import numpy as np
 
-from .mission import CONTROLLERS, build
+from .mission import CONTROLLERS
 
 
 BETA_SCENARIOS = ("S1", "S2")          # β is chosen on these (the paper's set-point and tracking)
@@ -54,9 +54,9 @@ class Job:
     steps: int
 
     @staticmethod
-    def make(model, scen, ctrls, betas, gains_file, duration, dtype, current_model=None, **plant) -> "Job":
-        """The job of these scenarios, controllers and β values; `plant`: the control_dt,
-        substeps, delay and sensors keywords of `mission.build`, the same for every lane."""
+    def plan(scen, ctrls, betas) -> tuple:
+        """(lanes, scenarios whose missions the lanes need) of these scenarios, controllers and
+        β values (see the class notes)."""
         lanes = []
         for s in scen:
             for c in ctrls:
@@ -65,8 +65,12 @@ class Job:
         if "proposed" in ctrls and len(betas) > 1:
             lanes += [(s, "proposed", b, k) for s in BETA_SCENARIOS for b in betas for k in BETA_SEEDS]
             shown += [s for s in BETA_SCENARIOS if s not in shown]
-        missions = {(s, c): build(model, s, c, gains_file, duration, dtype, current_model, **plant)
-                    for s in shown for c in CONTROLLERS}
+        return lanes, shown
+
+    @staticmethod
+    def make(lanes, missions) -> "Job":
+        """The job of `plan`'s lanes, with missions {(scenario, controller): Mission} for every
+        scenario `plan` names and every controller of CONTROLLERS (`config.job.table_job`)."""
         return Job(lanes=lanes, missions=missions, steps=next(iter(missions.values())).scenario.steps)
 
     def _lane_data(self):
