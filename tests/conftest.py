@@ -37,12 +37,24 @@ def pytest_collection_modifyitems(session, config, items):
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))     # stable: file order kept inside
 
 
+# The adaptive estimate's end-of-mission error (`uvms_jax.health`, columns theta_*): Θ̂_g is an
+# integral over the whole mission differenced against the truth in float32, so its last digits
+# follow XLA's fusion of each program shape (sharding, chunk padding, worker process): measured
+# up to 5e-6 relative between shapes whose J's agree to the bit. Compared to THETA_RTOL, far
+# below the drift flag's tolerance of 1.
+THETA_RTOL = 1e-4
+
+
+def is_theta(column: str) -> bool:
+    return column.startswith("theta_")
+
+
 def check_golden(name, path, drop_columns=()):
     """The file at `path` equals tests/golden/NAME byte for byte (CSV columns named in
-    `drop_columns`, e.g. wall times, left out of the comparison): outputs that a refactoring
-    must not change (fixed seeds, float64, this machine's XLA). UVMS_WRITE_GOLDEN=1 rewrites
-    the golden copy instead: do that only for a change that is meant to move the numbers, and
-    say why in the commit."""
+    `drop_columns`, e.g. wall times, left out of the comparison; the theta_* columns to
+    THETA_RTOL): outputs that a refactoring must not change (fixed seeds, float64, this
+    machine's XLA). UVMS_WRITE_GOLDEN=1 rewrites the golden copy instead: do that only for a
+    change that is meant to move the numbers, and say why in the commit."""
     import shutil
     golden = os.path.join(GOLDEN, name)
     if os.environ.get("UVMS_WRITE_GOLDEN") == "1":
@@ -50,15 +62,23 @@ def check_golden(name, path, drop_columns=()):
         shutil.copyfile(path, golden)
         return
 
-    def text(f):
+    def split(f):
         with open(f, "rb") as fh:
             data = fh.read()
-        if not drop_columns:
-            return data
         lines = [l.split(",") for l in data.decode().splitlines()]
-        keep = [i for i, c in enumerate(lines[0]) if c not in drop_columns]
-        return "\n".join(",".join(l[i] for i in keep) for l in lines).encode()
-    assert text(path) == text(golden), f"{path} differs from tests/golden/{name}"
+        if not name.endswith(".csv") or not any(is_theta(c) for c in lines[0]) and not drop_columns:
+            return data, []
+        keep = [i for i, c in enumerate(lines[0]) if c not in drop_columns and not is_theta(c)]
+        close = [i for i, c in enumerate(lines[0]) if is_theta(c)]
+        return ("\n".join(",".join(l[i] for i in keep) for l in lines).encode(),
+                [[l[i] for i in close] for l in lines[1:]])
+    (a, ta), (b, tb) = split(path), split(golden)
+    assert a == b, f"{path} differs from tests/golden/{name}"
+    assert len(ta) == len(tb)
+    for ra, rb in zip(ta, tb):
+        for x, y in zip(ra, rb):
+            assert (x == y) if "" in (x, y) or x in ("true", "false") else abs(float(x) - float(y)) <= THETA_RTOL * abs(float(y)), \
+                f"{path}: a theta_* cell {x} differs from tests/golden/{name}'s {y}"
 
 
 # --- a tiny PD controller (test-only) -------------------------------------------------------

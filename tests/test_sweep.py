@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import check_golden
+from conftest import THETA_RTOL, check_golden, is_theta
 from sweeps.cli import main
 from sweeps.config.design import parse_text
 
@@ -174,7 +174,7 @@ def test_chunks_one_program_padding_and_stats(full_run):
     full = [dict(zip(cols, map(float, l.split(",")))) for l in lines[2:]]
     for a, b in zip(rows, full):
         for c in cols:
-            np.testing.assert_allclose(a[c], b[c], rtol=1e-6, err_msg=c)
+            np.testing.assert_allclose(a[c], b[c], rtol=THETA_RTOL if is_theta(c) else 1e-6, err_msg=c)
     assert all(r["diverged"] == 0 and r["margin_1"] == r["K_s"] for r in rows)
 
 
@@ -236,8 +236,7 @@ def test_kill_resume_and_sharded(full_run, tmp_path):
     subprocess.run(_cmd(design, ref), env=_env(tmp_path, devices), check=True, timeout=300)
     a = _csv_rows(ref / "results.csv")
     assert len(a) == len(ref_in) == 6 and a[0] == ref_in[0]
-    np.testing.assert_allclose(np.array([l.split(",") for l in a[1:]], float),
-                               np.array([l.split(",") for l in ref_in[1:]], float), rtol=1e-6)
+    _close_rows(a, ref_in)
     # kill -9 after the first chunk reached results.csv (chunks slowed to 6 s each, time for a second sweep to be refused)
     p = subprocess.Popen(_cmd(design, killed), env=_env(tmp_path, devices, throttle=6.0))
     try:
@@ -305,6 +304,15 @@ def test_disturbance_table_makes_seeds_differ(tmp_path, capsys):
     _one_line_error(capsys, ["sweep", str(bad), "--out", str(tmp_path / "b")] + FLAGS, "noise_pos")
 
 
+def _close_rows(rows, ref):
+    """results.csv lines `rows` equal `ref` to 1e-6 (the theta_* columns to THETA_RTOL: conftest)."""
+    theta = np.array([is_theta(c) for c in ref[0].split(",")])
+    a = np.array([l.split(",") for l in rows[1:]], float)
+    b = np.array([l.split(",") for l in ref[1:]], float)
+    np.testing.assert_allclose(a[:, ~theta], b[:, ~theta], rtol=1e-6)
+    np.testing.assert_allclose(a[:, theta], b[:, theta], rtol=THETA_RTOL)
+
+
 def test_two_processes_with_jax_distributed(full_run, tmp_path):
     """The same sweep on 2 processes (jax.distributed over loopback, 1 device each; gloo
     collectives on CPU) gives the in-process rows; process 0 writes --out, process 1 a
@@ -326,8 +334,7 @@ def test_two_processes_with_jax_distributed(full_run, tmp_path):
     for path in (out / "results.csv", out / ".process-1" / "results.csv"):
         rows = _csv_rows(path)
         assert len(rows) == len(ref_in) and rows[0] == ref_in[0]
-        np.testing.assert_allclose(np.array([l.split(",") for l in rows[1:]], float),
-                                   np.array([l.split(",") for l in ref_in[1:]], float), rtol=1e-6)
+        _close_rows(rows, ref_in)
 
 
 def test_distributed_flags_all_or_none(capsys, tmp_path):

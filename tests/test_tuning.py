@@ -75,7 +75,9 @@ def test_bounds_hold_for_any_theta(opt):
     assert space.size == 6
     for th in (np.full(6, -50.0), np.full(6, 50.0), np.random.default_rng(0).normal(0, 10, 6)):
         K = np.asarray(space.gains(jnp.asarray(th)).K_s)
-        assert np.all(K >= opt.lower) and np.all(K <= opt.upper) and np.all(np.isfinite(K))
+        lo = 0.0 if opt.lower is None else opt.lower          # None: from a spec (none here: 0, inf)
+        hi = math.inf if opt.upper is None else opt.upper
+        assert np.all(K >= lo) and np.all(K <= hi) and np.all(np.isfinite(K))
     np.testing.assert_allclose(np.asarray(space.gains(jnp.asarray(space.theta0)).K_s), 2000.0, rtol=1e-9)
 
 
