@@ -57,12 +57,9 @@ def run(args) -> int:
         text = f"{float(d):g}" if d.ndim == 0 else ("[" + ", ".join(f"{x:g}" for x in d) + "]")
         print(f"  {g.name:<14}{_shape(g, n):<7}{text[:27]:<28}{f'[{g.lower:g}, {g.upper:g}]':<18}"
               f"{g.scale:<8}{str(g.tuned).lower():<7}{g.unit}: {g.doc}")
-    from uvms_jax import scenarios
-    from uvms_jax.controllers import Measurement
-    x0 = scenarios.initial_state(m.scenario, m.q0)
-    meas = Measurement(state=x0, tau_applied=jnp.zeros(6 + n, dtype))
-    ref = scenarios.reference(m.scenario, jnp.asarray(0.0, dtype), m.q0)
-    state = jax.eval_shape(m.controller.init, m.gains, m.nominal, meas, ref)
-    leaves = jax.tree_util.tree_flatten_with_path(state.vehicle)[0]
+    from ..config.job import check_contract
+    _, state = check_contract(m.vehicle, args.controller, m.model, m.scenario, m.q0, m.nominal,
+                              m.gains.vehicle, dtype)
+    leaves = jax.tree_util.tree_flatten_with_path(state)[0]
     print("  state: " + (", ".join(f"{jax.tree_util.keystr(k)} {tuple(v.shape)}" for k, v in leaves) or "(none)"))
     return 0

@@ -33,22 +33,15 @@ def builtin_specs() -> dict:
     return {name: c.spec for name, c in REGISTRY.items()}
 
 
-def controller_module(name: str):
-    """The module of a vehicle controller (`uvms_jax.controllers.VEHICLE`), or of the joint PID
-    for 'joints'."""
-    from uvms_jax.controllers import NAMES, VEHICLE, joint_pid
-    if name == "joints":
-        return joint_pid
-    if name not in VEHICLE:
-        raise UsageError(f"unknown controller {name!r} (choose from {', '.join(NAMES)})")
-    return VEHICLE[name]
-
-
 def paper_gains(table: str, n_joints: int, spec=None):
-    """The defaults of a table's gains (the paper's for the built-ins; `spec` for another)."""
+    """The defaults of a table's gains (the paper's for the built-ins; `spec` for another);
+    UsageError on an unknown built-in."""
     if spec is None:
-        controller_module(table)                     # UsageError on an unknown name
-        spec = builtin_specs()[table]
+        specs = builtin_specs()
+        if table not in specs:
+            from uvms_jax.controllers import NAMES
+            raise UsageError(f"unknown controller {table!r} (choose from {', '.join(NAMES)})")
+        spec = specs[table]
     return spec.defaults(n_joints)
 
 

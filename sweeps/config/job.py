@@ -20,7 +20,8 @@ from .gains import read_gains_file
 
 def check_contract(ctrl, label, model, scn, q0, nominal, gains, dtype):
     """The controller contract (`uvms_jax.controllers.contract`) on the mission's initial
-    state and reference, by abstract evaluation (nothing compiled); UsageError in one line."""
+    state and reference, by abstract evaluation (nothing compiled); UsageError in one line.
+    Returns the abstract (τ, state) of the first step."""
     import jax.numpy as jnp
     from uvms_jax import scenarios
     from uvms_jax.controllers import Measurement, contract
@@ -28,7 +29,7 @@ def check_contract(ctrl, label, model, scn, q0, nominal, gains, dtype):
     meas = Measurement(state=x0, tau_applied=jnp.zeros(6 + model.n_joints, dtype))
     ref = scenarios.reference(scn, jnp.asarray(0.0, dtype), q0)
     try:
-        contract.check(ctrl, gains, nominal, meas, ref, scn.dt, model.n_joints, label=label)
+        return contract.check(ctrl, gains, nominal, meas, ref, scn.dt, model.n_joints, label=label)
     except contract.ContractError as e:
         raise UsageError(str(e)) from None
 
