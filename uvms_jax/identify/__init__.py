@@ -1,0 +1,1 @@
+"""System identification from recorded experiments (`data`: Experiment, Signal)."""
