@@ -1,0 +1,172 @@
+"""What drives the plant in a replay: the logged actuator input, not a controller.
+
+The vehicle is driven by the logged thrusts f (m,) [N] (models with thrusters) or body wrench
+(6,) [N, N m], replayed piecewise constant (zero-order hold on the simulation grid), scaled by
+the fitted gains g and passed through the actuators' first-order lag:
+
+    a_{k+1} = c_k + (a_k − c_k) e^{−h/T},   ā_k = c_k + (a_k − c_k) β,   c_k = g ∘ u_k
+    τ_v,k = T_alloc ā_k (thrusters)  or  ā_k (wrench)          (`actuators.lag_factors`)
+
+The arm either
+  * "torques": is driven by the logged joint torques (full forward dynamics, q, q̇ in the state), or
+  * "angles": follows the logged joint angles as prescribed motion (position-controlled servos):
+    q(t), q̇(t), q̈(t) from a cubic spline (smoothing spline when the angles are noisy) of the
+    samples, and the vehicle's acceleration from the partitioned dynamics
+
+        M_vv(q) ν̇ = τ_v − M_vq(q) q̈ − h_v(q, ζ)          (rows 1..6 of M ζ̇ + h = τ)
+
+Integration: classical RK4 with step h on the grid t_k = t_0 + k h; the prescribed motion
+enters at the stage times t_k, t_k + h/2, t_k + h. The quaternion is renormalised every step.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .. import actuators, spatial as sp
+from ..dynamics import inverse_dynamics, mass_matrix
+from ..integrators import state_derivative
+from ..types import Current, Model, State, _pytree
+
+ARM_MODES = ("angles", "torques")
+STAGES = (0.0, 0.5, 0.5, 1.0)          # RK4 stage times c_s
+WEIGHTS = (1 / 6, 1 / 3, 1 / 3, 1 / 6)
+
+
+@_pytree
+class Drive:
+    """The inputs of one stretch of K grid steps of size h.
+
+    u (K, k)          vehicle actuator input held over step k (thrusts [N] or wrench [N, N m])
+    tau_q (K, n)      joint torques held over step k ("torques"; zeros otherwise) [N m]
+    q, qd, qdd (K, 3, n)   prescribed joint motion at t_k, t_k + h/2, t_k + h ("angles") [rad, /s, /s^2]
+    """
+    u: jax.Array
+    tau_q: jax.Array
+    q: jax.Array
+    qd: jax.Array
+    qdd: jax.Array
+
+
+def prescribed_acceleration(model: Model, state: State, tau_v, qdd, current: Current | None = None):
+    """ν̇ (6,) of the vehicle while the joints follow q̈ (n,): solves the first six rows of
+    M ζ̇ + h = τ for ν̇, M_vv ν̇ = τ_v − M_vq q̈ − h_v (state.q, state.qd the prescribed q, q̇)."""
+    # inverse dynamics at ζ̇ = [0; q̈] gives rows M_vq q̈ + h_v
+    rhs = tau_v - inverse_dynamics(model, state, jnp.concatenate([jnp.zeros_like(state.nu), qdd]), current)[:6]
+    M_vv = mass_matrix(model, state)[:6, :6]
+    return sp.solve_spd(M_vv, rhs)
+
+
+def _kinematics(state: State):
+    """(ṗ, q̇uat) = (R ν_1, ½ quat ⊗ [0, ν_2])."""
+    v, w = sp.halves(state.nu)
+    return sp.matvec(sp.quat_to_rot(state.quat), v), sp.quat_rate(state.quat, w)
+
+
+def derivative(model: Model, state: State, tau_v, tau_q, qdd, current, arm: str) -> State:
+    """ẋ as a State-shaped pytree; with arm "angles" the q, q̇ entries are not integrated
+    (they are prescribed) and come back as zeros."""
+    if arm == "torques" or model.n_joints == 0:
+        return state_derivative(model, state, jnp.concatenate([tau_v, tau_q]), current)
+    p_dot, quat_dot = _kinematics(state)
+    nu_dot = prescribed_acceleration(model, state, tau_v, qdd, current)
+    return State(p=p_dot, quat=quat_dot, nu=nu_dot, q=jnp.zeros_like(state.q), qd=jnp.zeros_like(state.qd))
+
+
+def rk4_step(model: Model, x: State, tau_v, tau_q, q, qd, qdd, h, current, arm: str) -> State:
+    """One RK4 step of size h; q, qd, qdd (3, n) the prescribed motion at t, t + h/2, t + h."""
+    acc = jax.tree_util.tree_map(jnp.zeros_like, x)
+    k = None
+    stage_index = (0, 1, 1, 2)
+    for c, b, j in zip(STAGES, WEIGHTS, stage_index):
+        xs = x if k is None else jax.tree_util.tree_map(lambda a, d: a + c * h * d, x, k)
+        if arm == "angles" and model.n_joints > 0:
+            xs = dataclasses.replace(xs, q=q[j], qd=qd[j])
+        k = derivative(model, xs, tau_v, tau_q, qdd[j], current, arm)
+        acc = jax.tree_util.tree_map(lambda a, d: a + b * d, acc, k)
+    out = jax.tree_util.tree_map(lambda a, d: a + h * d, x, acc)
+    out = dataclasses.replace(out, quat=sp.quat_normalize(out.quat))
+    if arm == "angles" and model.n_joints > 0:
+        out = dataclasses.replace(out, q=q[2], qd=qd[2])
+    return out
+
+
+def applied_force(model: Model, u, gain, h):
+    """τ_v (K, 6) of the vehicle over each step from the held inputs u (K, k) through gains
+    g (k,) and the actuators' lag (module notes); the lag starts settled, a_0 = c_0."""
+    T = model.actuators.time_constant
+    Ts = jnp.where(T > 0, T, 1.0)
+    e = jnp.where(T > 0, jnp.exp(-h / Ts), 0.0)                    # e = e^{−h/T}
+    beta = jnp.where(T > 0, -(Ts / h) * jnp.expm1(-h / Ts), 0.0)    # β = (T/h)(1 − e^{−h/T})
+    c = u * gain[None, :]
+
+    def step(a, c_k):
+        return actuators.lag(a, c_k, e), actuators.lag(a, c_k, beta)
+    _, a_mean = jax.lax.scan(step, c[0], c)
+    if actuators.has_thrusters(model):
+        return a_mean @ model.actuators.allocation.T              # τ_v = T ā
+    return a_mean
+
+
+def simulate(model: Model, x0: State, tau_v, drive: Drive, h, current: Current | None, arm: str):
+    """States at the K + 1 grid points (a State with a leading time axis) from x0 under the
+    applied vehicle forces τ_v (K, 6) and the drive's joint inputs (lax.scan over the steps)."""
+    if arm not in ARM_MODES:
+        raise ValueError(f"unknown arm mode {arm!r} (choose from {', '.join(ARM_MODES)})")
+
+    def body(x, inp):
+        tv, tq, q, qd, qdd = inp
+        x = rk4_step(model, x, tv, tq, q, qd, qdd, h, current, arm)
+        return x, x
+    xs = (tau_v, drive.tau_q, drive.q, drive.qd, drive.qdd)
+    _, traj = jax.lax.scan(body, x0, xs)
+    return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), x0, traj)
+
+
+# --- preparing a drive from logged signals (numpy, outside the traced program) ----------
+
+
+def hold(t_sig, y_sig, t_grid):
+    """Zero-order hold: the latest sample at or before each grid time (the first before the
+    log starts); (N,), (N, k), (K,) -> (K, k)."""
+    i = np.searchsorted(t_sig, np.asarray(t_grid) + 1e-9, side="right") - 1
+    return np.asarray(y_sig)[np.clip(i, 0, len(t_sig) - 1)]
+
+
+def joint_spline(t, q, smoothing=None):
+    """The joint-angle interpolant, a callable s(t, nu) -> d^nu q / dt^nu (M, n): an interpolating
+    cubic spline (smoothing None or 0), or a cubic smoothing spline with penalty `smoothing`
+    ("gcv": chosen by generalised cross-validation)."""
+    from scipy.interpolate import CubicSpline, make_smoothing_spline
+    t, q = np.asarray(t, float), np.asarray(q, float)
+    if not smoothing:
+        cs = CubicSpline(t, q, axis=0)
+        return lambda tt, nu=0: cs(tt, nu)
+    lam = None if smoothing == "gcv" else float(smoothing)
+    parts_ = [make_smoothing_spline(t, q[:, j], lam=lam) for j in range(q.shape[1])]
+    return lambda tt, nu=0: np.stack([s.derivative(nu)(tt) if nu else s(tt) for s in parts_], axis=-1)
+
+
+def stage_times(t0, h, K):
+    """(K, 3) times t_k, t_k + h/2, t_k + h of the RK4 stages, t_k = t0 + k h."""
+    tk = t0 + h * np.arange(K)
+    return tk[:, None] + h * np.array([0.0, 0.5, 1.0])[None, :]
+
+
+def make_drive(u, tau_q=None, spline=None, t0=0.0, h=0.02, n=0) -> Drive:
+    """A Drive of K = len(u) steps from held inputs u (K, k), optional joint torques (K, n) and
+    an optional joint spline (`joint_spline`) sampled at the stage times."""
+    u = np.asarray(u, float)
+    K = u.shape[0]
+    z = np.zeros((K, 3, n))
+    q = qd = qdd = z
+    if spline is not None:
+        ts = stage_times(t0, h, K)
+        q, qd, qdd = (spline(ts.reshape(-1), nu).reshape(K, 3, n) for nu in (0, 1, 2))
+    tq = np.zeros((K, n)) if tau_q is None else np.asarray(tau_q, float)
+    return Drive(u=jnp.asarray(u), tau_q=jnp.asarray(tq), q=jnp.asarray(q), qd=jnp.asarray(qd),
+                 qdd=jnp.asarray(qdd))
