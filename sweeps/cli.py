@@ -23,6 +23,7 @@ Every mission command takes the plant flags --control-dt, --substeps, --delay an
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 
 from .errors import UsageError
@@ -79,11 +80,15 @@ def main(argv=None) -> int:
             import jax
             jax.config.update("jax_enable_x64", True)
         from uvms_jax import ModelError
+        from .config.describe import JobPrinted
         try:
             run = commands.module(args.command).run
             return run(args) or 0
         except ModelError as e:
             raise UsageError(str(e)) from None
+        except JobPrinted as e:           # --print-job: every input resolved, nothing compiled
+            print(json.dumps(e.job.as_dict(), indent=2, sort_keys=True))
+            return 0
     except UsageError as e:
         print(f"error: {e}", file=sys.stderr)
         return EXIT_USAGE

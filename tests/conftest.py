@@ -119,3 +119,27 @@ PD = Controller(_pd_init, _pd_step)
 def pd_gains(n, kp=2000.0, kd=5000.0, ki=10.0):
     f = lambda v, k: jnp.full(k, v, jnp.float64)
     return PDGains(kp=f(kp, 6), kd=f(kd, 6), ki=f(ki, 6), kpq=f(500.0, n), kdq=f(200.0, n))
+
+
+def check_manifest_is_printed_job(argv, out_dir):
+    """The manifest of the run of `argv` (which wrote `out_dir`) records, under "job", exactly
+    the job description that `argv --print-job` prints (sweeps.config.describe): what ran is
+    what is recorded. --print-job compiles nothing and writes no directory."""
+    import contextlib
+    import io
+    import json
+    from pathlib import Path
+    from sweeps.cli import main
+    out_dir = Path(out_dir)
+    argv = [str(a) for a in argv]
+    if "--out" in argv:                      # the printed job does not depend on --out: a fresh path
+        i = argv.index("--out")
+        argv = argv[:i] + argv[i + 2:]
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        rc = main(argv + ["--print-job", "--out", str(out_dir.parent / (out_dir.name + "-printed-job"))])
+    assert rc == 0
+    assert not (out_dir.parent / (out_dir.name + "-printed-job")).exists()
+    printed = json.loads(buf.getvalue())
+    assert json.loads((out_dir / "manifest.json").read_text())["job"] == printed
+    return printed

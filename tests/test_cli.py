@@ -5,6 +5,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import check_manifest_is_printed_job
 
 from sweeps.cli import main
 
@@ -64,6 +65,9 @@ def test_simulate_writes_outputs(capsys, tmp_path):
     man = json.loads((tmp_path / "manifest.json").read_text())
     assert man["versions"]["jax"] and man["model_file"] == MODEL and man["preset"] is None
     assert man["gains"]["proposed"]["K_s"] == [2000.0] * 6 and len(man["gains"]["joints"]["Kp_q"]) == 2
+    job = check_manifest_is_printed_job(["simulate", "--model", MODEL, "--scenario", "S1", "--controller", "proposed",
+                                         "--duration", "0.2", "--quiet"], tmp_path)
+    assert job["missions"][0]["gains"] == man["gains"] and job["model"]["model_file"] == MODEL
     # health and units beside J: every key has its unit; flags are JSON booleans
     assert met["diverged"] is False and isinstance(met["settled"], bool)
     assert set(met["units"]) == set(met) - {"units"} and met["units"]["J8"] == "N s"

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import uvms_jax as u
-from conftest import check_golden
+from conftest import check_golden, check_manifest_is_printed_job
 from sweeps.cli import main
 from sweeps.config.uncertainty import DEFAULT_FAILURE, draw_model_values
 from uvms_jax.uncertainty import perturb
@@ -71,6 +71,7 @@ def test_montecarlo_two_controllers_same_draws(capsys, two_controllers, tmp_path
         assert set(s[k]) == {"mean", "std", "q05", "q50", "q95", "worst"}
     assert s["samples"] == 3 and set(s["by_controller"]) == {"proposed", "smc"}
     check_golden("samples.csv", two_controllers / "samples.csv")     # byte for byte, across refactorings
+    check_manifest_is_printed_job(["montecarlo", *MC_FLAGS, "--controllers", "proposed,smc"], two_controllers)
     header, rows = _rows(two_controllers / "samples.csv")
     assert len(rows) == 2 * 3 and header[2:2 + len(VALUES)] == VALUES
     # the failure rate is the fraction of samples that diverged or broke a threshold (J7 > 2)

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import THETA_RTOL, check_golden, is_theta
+from conftest import THETA_RTOL, check_golden, is_theta, check_manifest_is_printed_job
 from sweeps.cli import main
 from sweeps.config.design import parse_text
 
@@ -162,6 +162,7 @@ def test_chunks_one_program_padding_and_stats(full_run):
     man = json.loads((d / "full" / "manifest.json").read_text())
     assert man["seeds"] == 1 and man["resolved"]["disturbance_seeds"] == [0]
     assert man["model_file"] == MODEL and man["settle_tolerance"]["position_m"] > 0
+    check_manifest_is_printed_job(["sweep", str(d / "d.toml")] + FLAGS, d / "full")
     units = json.loads((d / "full" / "units.json").read_text())["results.csv"]
     assert list(units) == cols and units["J7_mean"] == "m" and units["J8_worst"] == "N s"
     # the same compiled program from row 1 on: chunks [1,2], [3,4] (no padding) give the same

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import uvms_jax as u
-from conftest import check_golden
+from conftest import check_golden, check_manifest_is_printed_job
 from sweeps.config import job as config_job
 from sweeps.engine import mission
 from sweeps.commands import table
@@ -84,6 +84,8 @@ def test_table_command_writes_csv_and_markdown(capsys, tmp_path, job_results):
                "--out", str(tmp_path), "--quiet"])
     assert rc == 0, capsys.readouterr().err
     check_golden("table1.csv", tmp_path / "table1.csv")          # byte for byte, across refactorings
+    check_manifest_is_printed_job(["table", "--model", MODEL, "--duration", str(DURATION), "--beta-grid", "0,0.1",
+                                   "--quiet"], tmp_path)
     rows = list(csv.DictReader((tmp_path / "table1.csv").open()))
     assert [(r["scenario"], r["controller"]) for r in rows] == [
         (s, c) for s in ("S1", "S2", "S3") for c in ("pid", "smc", "robust", "proposed")]

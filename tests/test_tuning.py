@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 import uvms_jax as U
-from conftest import check_golden
+from conftest import check_golden, check_manifest_is_printed_job
 from sweeps.engine.batch import draws
 from sweeps.cli import main
 from sweeps.config.gains import read_gains_file
@@ -325,6 +325,10 @@ def test_cli_tune_writes_readable_outputs(capsys, tmp_path):
     with open(out / "history.csv") as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == 3 and {"loss", "J1", "margin_2", "r_star", "grad_norm", "K_s", "K_lambda"} <= set(rows[0])
+    check_manifest_is_printed_job(["tune", "--model", MODEL, "--duration", "0.2", "--seeds", "2", "--steps", "3",
+                                   "--holdout", "3", "--mode", "forward", "--free", "K_s,K_lambda", "--tie", "identity",
+                                   "--x64", "--baselines", "random,cmaes", "--budget-factor", "2", "--population", "4"],
+                                  out)
     rep = json.loads((out / "report.json").read_text())
     s2 = rep["scenarios"]["S2"]
     assert set(s2) == {"initial", "tuned", "loss_change"} and rep["rollouts"] == 3 * 2

@@ -29,6 +29,14 @@ def common(p: argparse.ArgumentParser, model=True):
                    help="do not use the persistent compilation cache (also UVMS_NO_CACHE=1)")
 
 
+def print_job_flag(p: argparse.ArgumentParser):
+    """--print-job, on every mission command (simulate, table, sweep, montecarlo, tune)."""
+    p.add_argument("--print-job", action="store_true",
+                   help="resolve every input (model, mission, controller, gains, plant, sensors, the command's "
+                        "own files), print the job description as JSON and exit without compiling or writing; "
+                        "a run's manifest.json records the same description under \"job\"")
+
+
 def current_model_flag(p: argparse.ArgumentParser):
     """--current-model, on every mission command."""
     p.add_argument("--current-model", default=None, choices=CURRENT_MODELS,

@@ -33,7 +33,7 @@ from ..config.uncertainty import (DEFAULT_FAILURE, DIST_KEYS, draw_model_values,
 from ..engine import montecarlo as engine
 from ..errors import UsageError
 from ..plots import montecarlo_boxplots as _boxplots
-from .flags import common, distributed_flags, mission_flags, plant_args, plant_flags
+from .flags import common, distributed_flags, mission_flags, plant_args, plant_flags, print_job_flag
 
 
 def add_parser(sub):
@@ -60,6 +60,7 @@ def add_parser(sub):
     common(mc)
     mission_flags(mc, controller_help="synonym of --controllers")
     plant_flags(mc)
+    print_job_flag(mc)
     mc.set_defaults(controller=None)           # --controller / --controllers: see controllers_of
     mc.add_argument("--controllers", default=None,
                     help="comma-separated controllers on the same draws (default proposed; "
@@ -130,6 +131,7 @@ def run(args) -> int:
     from ..progress import Eta, Progress
     from ..config.gains import as_tables
     from ..engine.mission import CONTROLLERS
+    from ..config.describe import describe, print_or_go
     from ..config.job import build
     from ..output import model_info, plant_info, run_info
     from ..store import Store, check_out, process_out
@@ -154,11 +156,14 @@ def run(args) -> int:
         flags = ["settled"] + sat_columns(actuators) + TAIL + THETA        # empty but for the proposed controller
         header = ["sample", "controller"] + ["gains"] * multi + value_columns(values) + J_NAMES + ["loss", "diverged", "failed"] + flags
         store.resolved = study.resolved(args, base, plant)
+        lanes = {(f"{g}/{c}" if multi else c): m[c] for g, m in zip(study.gain_names, sets) for c in study.controllers}
+        job = describe("montecarlo", args, base, lanes, study=store.resolved)
+        print_or_go(job, args)
         done = store.table("samples.csv", header)
         gains = [{c: as_tables({c: m[c].gains.vehicle, "joints": m[c].gains.joints}) for c in study.controllers}
                  for m in sets]
         gains = dict(zip(study.gain_names, gains)) if multi else gains[0]
-        manifest = {**model_info(args, base), "gains": gains, "chunk": args.chunk,
+        manifest = {"job": job.as_dict(), **model_info(args, base), "gains": gains, "chunk": args.chunk,
                     "settle_tolerance": settle_tolerance(), "drift_tolerance": drift_tolerance(), **plant, **_mission(args),
                     **run_info(args), "complete": False}
         store.write_manifest(manifest)

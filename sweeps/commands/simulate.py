@@ -23,7 +23,7 @@ from ..errors import UsageError
 from ..output import model_info, plant_info, run_info, write_json
 from ..plots import simulate_figures as _plots
 from ..progress import Progress, cache_hint
-from .flags import common, mission_flags, plant_args, plant_flags
+from .flags import common, mission_flags, plant_args, plant_flags, print_job_flag
 
 
 def add_parser(sub):
@@ -47,6 +47,7 @@ def add_parser(sub):
     common(s)
     mission_flags(s)
     plant_flags(s)
+    print_job_flag(s)
     s.add_argument("--uncertainty", default=None, metavar="FILE",
                    help="disturbance spreads TOML ([uncertainty.NAME] value = x, the disturbance quantities "
                         "of uvms montecarlo, as uvms tune reads them: docs/formats.md#disturbances); without "
@@ -79,6 +80,7 @@ def run(args) -> int:
     from ..config.gains import as_tables
     from ..config.mission_args import mission_info, scenario_of
     from ..engine.mission import run as run_mission
+    from ..config.describe import describe, print_or_go
     from ..config.job import build
     from ..config.uncertainty import disturbance_spec
     from ..store import Store, check_out
@@ -92,6 +94,9 @@ def run(args) -> int:
         mission = build(model, scenario_of(args, dtype), args.controller, args.gains, args.duration, dtype,
                         args.current_model, **plant)
         seed = args.seed if args.seed is not None else 0
+        job = describe("simulate", args, model, [mission], seed=seed,
+                       disturbance=None if spec is None else dataclasses.asdict(spec))
+        print_or_go(job, args)
         dist = scenarios.draw(mission.scenario, jax.random.PRNGKey(seed), spec)
         progress = Progress(None if args.quiet else (lambda s: print(s, flush=True)))
         t0 = time.perf_counter()
@@ -105,7 +110,7 @@ def run(args) -> int:
         tr = jax.tree_util.tree_map(np.asarray, traj)
         _save_trajectory(out, tr, mission.controller_name, mission.model)
         theta_true = np.asarray(_truth()(u.broadcast_model(mission.model, 1), jnp.asarray(tr.q.T))).T   # (T, 4)
-        store.write_manifest({**model_info(args, model), "scenario": args.scenario, "controller": args.controller,
+        store.write_manifest({"job": job.as_dict(), **model_info(args, model), "scenario": args.scenario, "controller": args.controller,
                               "controller_source": mission.controller_source,
                               "gains": as_tables({mission.controller_name: mission.gains.vehicle,
                                                   "joints": mission.gains.joints}),

@@ -26,7 +26,7 @@ from ..config.models import resolve_model
 from ..errors import UsageError
 from ..config.design import parse
 from ..plots import read_results, sweep_figure as figure, sweep_figures_extra as figures_extra  # noqa: F401
-from .flags import common, current_model_flag, distributed_flags, mission_file_flag, plant_args, plant_flags
+from .flags import common, current_model_flag, distributed_flags, mission_file_flag, plant_args, plant_flags, print_job_flag
 
 
 def add_parser(sub):
@@ -53,6 +53,7 @@ def add_parser(sub):
     mission_file_flag(w)                       # wins over the design's scenario / mission
     w.add_argument("--duration", type=float, default=None, help="mission length [s] (default: the scenario's 50 s)")
     plant_flags(w)
+    print_job_flag(w)
     distributed_flags(w)
     return w
 
@@ -126,6 +127,7 @@ def run(args) -> int:
     from ..columns import SWEEP_UNITS, drift_tolerance, settle_tolerance, write_units
     from ..config.design import check_params
     from ..config.gains import as_tables
+    from ..config.describe import describe, print_or_go
     from ..config.job import build
     from ..output import model_info, plant_info, run_info
     from ..store import Store, check_out, process_out
@@ -148,11 +150,13 @@ def run(args) -> int:
         store.resolved = {**_resolved(design, model, jnp.dtype(dtype).name, seeds, float(mission.scenario.duration),
                                       scenarios.current_model_of(mission.scenario), plant_info(mission)),
                           **(info(mf) if mf else {})}
+        job = describe("sweep", args, model, [mission], design_file=str(args.design), design=store.resolved)
+        print_or_go(job, args)
         header = design.columns + batch.stat_columns(design.controller, health.actuator_names(mission.model))
         done = store.table("results.csv", header)
         if done > N:
             raise UsageError(f"{store.path / 'results.csv'}: more rows than the design has; use a new --out")
-        manifest = {"design_file": str(args.design), "seeds": seeds, "chunk": chunk, **model_info(args, model),
+        manifest = {"job": job.as_dict(), "design_file": str(args.design), "seeds": seeds, "chunk": chunk, **model_info(args, model),
                     "gains": as_tables({mission.controller_name: mission.gains.vehicle, "joints": mission.gains.joints}),
                     "gains_note": "the gains of every set but the swept columns",
                     "settle_tolerance": settle_tolerance(), "drift_tolerance": drift_tolerance(),

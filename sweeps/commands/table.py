@@ -31,12 +31,13 @@ from ..columns import J_NAMES, TAIL, THETA, drift_tolerance, health_cells, sat_c
 from ..errors import UsageError
 from ..config.paper import PAPER
 from ..engine.mission import CONTROLLERS, SCENARIOS
+from ..config.describe import describe, print_or_go
 from ..config.job import table_job
 from ..engine.table import BETA_SCENARIOS, BETA_SEEDS, BETA_SPREAD, Job  # noqa: F401  (the job and its β draws)
 from ..output import model_info, plant_info, run_info
 from ..progress import Progress, cache_hint
 from ..store import Store, cell, check_out
-from .flags import common, current_model_flag, plant_args, plant_flags
+from .flags import common, current_model_flag, plant_args, plant_flags, print_job_flag
 
 
 def add_parser(sub):
@@ -67,6 +68,7 @@ def add_parser(sub):
     t.add_argument("--beta", type=float, default=None, help="fix β (no sweep; wins over --beta-grid)")
     current_model_flag(t)
     plant_flags(t)
+    print_job_flag(t)
     return t
 
 
@@ -195,9 +197,12 @@ def run(args) -> int:
     with Store.open(out, "table") as store:
         model = resolve_model(args)
         t_start = time.perf_counter()
+        job = table_job(model, scen, ctrls, betas, args.gains, args.duration, dtype, args.current_model, **plant)
+        described = describe("table", args, model, {f"{s_}/{c}": m for (s_, c), m in job.missions.items()},
+                             scenarios=scen, controllers=ctrls, beta_grid=betas)
+        print_or_go(described, args)
         say(f"uvms table: {model.name}, scenarios {','.join(scen)}, controllers {','.join(ctrls)}, "
             f"current model {current_model}")
-        job = table_job(model, scen, ctrls, betas, args.gains, args.duration, dtype, args.current_model, **plant)
         progress = Progress(say)
         t0 = time.perf_counter()
         with progress.phase(f"compiling the table program of {job.n_lanes} missions", cache_hint()):
@@ -212,7 +217,7 @@ def run(args) -> int:
         header = write_csv(out, results, job)
         md, agree, compared = _markdown(model.name, scen, ctrls, results, beta, beta_sweep, current_model, job)
         (out / "table1.md").write_text(md)
-        store.write_manifest({**model_info(args, model), "beta": beta, "beta_sweep": beta_sweep,
+        store.write_manifest({"job": described.as_dict(), **model_info(args, model), "beta": beta, "beta_sweep": beta_sweep,
                               "current_model": current_model, "gains": _gains_used(job, ctrls, beta),
                               **plant_info(next(iter(job.missions.values()))),
                               "settle_tolerance": settle_tolerance(), "drift_tolerance": drift_tolerance(),

@@ -32,7 +32,7 @@ import numpy as np
 from ..config.models import resolve_model
 from ..errors import UsageError
 from ..config.tune import DEFAULTS, resolve  # noqa: F401  (DEFAULTS: the [tune] keys)
-from .flags import CONTROLLER_HELP, common, current_model_flag, mission_file_flag, plant_flags
+from .flags import CONTROLLER_HELP, common, current_model_flag, mission_file_flag, plant_flags, print_job_flag
 from ..columns import J_NAMES, MARGINS, param_columns
 from ..output import write_json
 
@@ -112,6 +112,7 @@ def add_parser(sub):
                         "tuning seed (e.g. --seeds 16 for 16 plants) and per held-out seed. Default: the "
                         "disturbance spreads of uvms montecarlo's default spec on the nominal plant")
     plant_flags(t)
+    print_job_flag(t)
     common(t)
     return t
 
@@ -218,12 +219,13 @@ def _run(args, cfg, store) -> int:
     import jax.numpy as jnp
     from tuning import baselines
     from tuning.objective import margins_of
+    from ..config.describe import describe, print_or_go
     from ..config.gains import write_gains_file
     from ..engine import tuning_programs as programs
     from ..output import model_info, plant_info, run_info
     from ..progress import Progress, cache_hint
     from .tune_report import start_changes, start_note
-    say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
+    say = (lambda *a: None) if args.quiet or args.print_job else (lambda *a: print(*a, flush=True))
     t_all = time.perf_counter()
     out = store.path
     missions, space, objective, opt, tuning, holdout, base, dtype = _setup(args, cfg, say)
@@ -236,6 +238,8 @@ def _run(args, cfg, store) -> int:
     resolved.update(model=base.name, x64=bool(args.x64), parameters=param_columns(space.labels()),
                     model_uncertainty=sorted(draws0) if draws0 else [])
     store.resolved = resolved
+    job = describe("tune", args, base, {m.name: m for m in missions}, tune=resolved)
+    print_or_go(job, args)
     w = jnp.asarray(cfg["weights"], dtype)
     with Progress(say).phase("compiling the tuning loss and evaluating the starting gains", cache_hint()):
         _, aux0 = programs.loss(missions, tuning)(jnp.asarray(theta0, dtype), data, w,
@@ -253,8 +257,10 @@ def _run(args, cfg, store) -> int:
         say("  " + note)
     if cfg["pareto"]:
         from .tune_report import pareto
-        return pareto(cfg, tuning, opt, data, missions, holdout, l_ref, J0, m0, out, args, say, dtype, resolved)
-    manifest = {**model_info(args, base), **plant_info(missions[0]), **run_info(args), "complete": False}
+        return pareto(cfg, tuning, opt, data, missions, holdout, l_ref, J0, m0, out, args, say, dtype, resolved,
+                      job)
+    manifest = {"job": job.as_dict(), **model_info(args, base), **plant_info(missions[0]), **run_info(args),
+                "complete": False}
     starts = space.starts(cfg["starts"], cfg["start_spread"], cfg["seed"]) if cfg["starts"] > 1 else theta0
     history, stopped, loop_s = _loop(store, cfg, missions, tuning, opt, data, starts, l_ref, m0, dtype, say,
                                      manifest)

@@ -232,7 +232,7 @@ def heldout_losses(missions, holdout, gain_sets, weights):
     return out
 
 
-def pareto(cfg, tuning, opt, data, missions, holdout, l_ref, J0, m0, out, args, say, dtype, resolved):
+def pareto(cfg, tuning, opt, data, missions, holdout, l_ref, J0, m0, out, args, say, dtype, resolved, job=None):
     """K runs of L = (1 − λ) T / T_0 + λ J8 / J8_0 (T = the tracking terms of --weights, T_0 and
     J8_0 at the start), λ = (k + ½) / K ascending, each warm-started from the last, all in
     one compiled step program (weights are arguments). Held-out tracking and J8 of every
@@ -287,6 +287,6 @@ def pareto(cfg, tuning, opt, data, missions, holdout, l_ref, J0, m0, out, args, 
     write_csv(out / "pareto.csv", list(rows[0]), [list(r.values()) for r in rows])
     pareto_figure(out, rows, K, bool(cfg["gains"]))
     write_json(out / "pareto.json", {"points": rows, "wall_s": time.perf_counter() - t0})
-    write_manifest(out, args, {"resolved": resolved, **plant_info(missions[0]), "complete": True})
+    write_manifest(out, args, {"job": None if job is None else job.as_dict(), "resolved": resolved, **plant_info(missions[0]), "complete": True})
     say(f"wrote {out}/pareto.csv, pareto.png")
     return 0
