@@ -125,6 +125,54 @@ def test_one_controller_by_file_module_and_entry_point(tmp_path, monkeypatch):
     assert np.all(np.isfinite(Js[0]))
 
 
+def _printed_job(capsys, argv):
+    rc, out, err = run(capsys, *argv, "--print-job")
+    assert rc == 0, err
+    return json.loads(out)
+
+
+def test_every_command_gets_the_same_job_by_every_route(capsys, tmp_path, monkeypatch):
+    """simulate, sweep, montecarlo and tune resolve the three references of the example
+    controller into the same job description (`--print-job`: model, missions, controller, gains,
+    the command's own inputs; nothing compiled) but for where the controller came from: what
+    reaches the engine is the same by every route (test_one_controller_by_file_module_and_entry_point
+    runs it and compares the J's)."""
+    monkeypatch.syspath_prepend(str(CASCADE.parent))
+    monkeypatch.syspath_prepend(str(_dist(tmp_path)))
+    refs = [CASCADE_REF, "cascade_pid:controller", "cascade"]
+    design = tmp_path / "design.toml"
+    common = ["--model", MODEL, "--scenario", "S1", "--duration", "0.05"]
+
+    def commands(ref):
+        design.write_text(f'[sweep]\nscenario = "S1"\ncontroller = "{ref}"\n[sweep.gains.K_vel]\nvalues = [1.0, 2.0]\n')
+        return {"simulate": ["simulate", *common, "--controller", ref],
+                "sweep": ["sweep", str(design), "--model", MODEL, "--duration", "0.05"],
+                "montecarlo": ["montecarlo", *common, "--controllers", f"pid,{ref}", "--samples", "2"],
+                "tune": ["tune", *common, "--controller", ref, "--free", "K_vel,K_i", "--steps", "2"]}
+
+    def without_source(job):
+        entries = job["missions"].values() if isinstance(job["missions"], dict) else job["missions"]
+        sources = set()
+        for m in entries:
+            if m["controller"]["name"] == "cascade_pid":
+                sources.add(m["controller"].pop("source"))
+        text = json.dumps(job, sort_keys=True)
+        for ref in refs:
+            text = text.replace(json.dumps(ref)[1:-1], "REF")        # the reference as the user typed it
+        return json.loads(text), sources
+
+    jobs = {ref: {c: without_source(_printed_job(capsys, argv)) for c, argv in commands(ref).items()} for ref in refs}
+    for c in ("simulate", "sweep", "montecarlo", "tune"):
+        first, (src0,) = jobs[refs[0]][c]
+        assert first["missions"], c
+        for ref in refs[1:]:
+            other, (src,) = jobs[ref][c]
+            assert other == first, (c, ref)
+            assert src != src0
+    assert jobs["cascade"]["tune"][1] == {"entry point cascade = cascade_pid:controller"} or \
+        next(iter(jobs["cascade"]["tune"][1])).startswith("entry point")
+
+
 BAD = {
     "syntax": ("def step(:\n", "importing it failed (line 1): SyntaxError"),
     "import": ("import no_such_module_xyz\n", "ModuleNotFoundError"),

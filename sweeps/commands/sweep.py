@@ -67,6 +67,9 @@ def _check(args) -> None:
         raise UsageError(f"--seeds must be >= 1, got {args.seeds}")
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise UsageError(f"--duration must be a positive number, got {args.duration}")
+    if not args.out and args.print_job:      # nothing is written: a scratch path, removed on the way out
+        import tempfile
+        args.out = os.path.join(tempfile.gettempdir(), f"uvms-print-job-{os.getpid()}")
     if not args.out:
         raise UsageError("sweep needs --out DIR")
     return plant_args(args)
