@@ -13,7 +13,7 @@ and the commands resolve built-ins and user controllers through the same path
 """
 
 from .base import KINDS, Controller, Facts, Measurement, Nominal, Reference
-from . import common, joint_pid, pid, proposed, robust, smc, spec, switch
+from . import ardusub, common, joint_pid, pid, proposed, robust, smc, spec, switch
 from .spec import Gain, GainSpec
 from .common import Combined, combine, nominal_from_model, pose_error, restoring_params, restoring_regressor
 
@@ -23,7 +23,7 @@ VEHICLE = {"pid": pid, "smc": smc, "robust": robust, "proposed": proposed}
 NAMES = tuple(VEHICLE)
 
 # every built-in as a user's file would provide it; "joints" is the arm's controller
-REGISTRY = {**{name: module.make() for name, module in VEHICLE.items()}, "joints": joint_pid.make()}
+REGISTRY = {**{name: module.make() for name, module in VEHICLE.items()}, "joints": joint_pid.make(), "ardusub": ardusub.make}
 
 
 def instantiate(entry, facts: Facts) -> Controller:
