@@ -26,10 +26,11 @@ from pathlib import Path
 
 import numpy as np
 
-from uvms_jax.identify.data import CHANNELS, Experiment, Signal
+from uvms_jax.identify.data import CHANNELS, Experiment
 
 from ..errors import UsageError
 from . import checks
+from .spec import FileSpec, Raw, SignalSpec, convert
 
 TIME_NAMES = ("time", "t", "time_secs", "timestamp")
 COMPONENTS = {"position": "xyz", "quat": "wxyz", "nu": "uvwpqr", "omega": "xyz", "accel": "xyz",
@@ -109,7 +110,6 @@ def time_column(table: Table, given, where: str) -> str:
 
 def read(path: Path, fspec, specs, m_thrusters=None) -> dict:
     """{key: Raw} of the map's signals `specs` from the CSV file `path` ([files.NAME] `fspec`)."""
-    from .mapfile import Raw
     table = Table(Path(path), fspec.delimiter)
     out = {}
     for s in specs:
@@ -152,7 +152,6 @@ def _split(col: str):
 
 def read_wide(path, n_joints=None, m_thrusters=None) -> Experiment:
     """The canonical wide CSV (module notes) as an Experiment named after the file."""
-    from .mapfile import FileSpec, SignalSpec, convert
     path = Path(path)
     table = Table(path)
     tname = time_column(table, "t" if "t" in table.header else None, str(path))

@@ -23,8 +23,11 @@ from pathlib import Path
 
 import numpy as np
 
+from uvms_jax.identify.data import Experiment
+
 from ..errors import UsageError
 from . import checks
+from .spec import FileSpec, Raw, SignalSpec, convert
 
 EXTRA = "pip install 'uvms-jax[logs]'"
 N_RCOU = 8
@@ -86,7 +89,6 @@ def _messages(path: Path, types):
 
 def read(path: Path, fspec, specs, m_thrusters=None) -> dict:
     """{key: Raw} of the map's signals from the DataFlash file `path` (module notes)."""
-    from .mapfile import Raw
     path = Path(path)
     for s in specs:
         if s.message is None:
@@ -138,9 +140,6 @@ def read(path: Path, fspec, specs, m_thrusters=None) -> dict:
 def read_default(path, n_joints=None, m_thrusters=None):
     """An ArduSub log without a map: quat (ATT), omega and accel (IMU), pwm (RCOU), depth
     (BARO), nu (VISO), each where the log holds the message."""
-    from uvms_jax.identify.data import Experiment
-
-    from .mapfile import FileSpec, SignalSpec, convert
     path = Path(path)
     _, names = _messages(path, set())
     plan = [("quat", "ATT"), ("omega", "IMU"), ("accel", "IMU"), ("pwm", "RCOU"), ("depth", "BARO"), ("nu", "VISO")]

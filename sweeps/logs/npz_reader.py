@@ -25,6 +25,7 @@ from uvms_jax.identify.data import Experiment, Signal
 
 from ..errors import UsageError
 from . import checks
+from .spec import Raw, SignalSpec, channel_of, convert
 
 FORMAT_KEY = "__experiment__"
 
@@ -61,7 +62,6 @@ def experiment_to_npz(exp: Experiment, path) -> Path:
 
 
 def _from_experiment_npz(path, z, n_joints, m_thrusters) -> Experiment:
-    from .mapfile import Raw, SignalSpec, channel_of, convert
     try:
         meta = json.loads(str(z[FORMAT_KEY]))
         entries = meta["signals"]
@@ -98,7 +98,6 @@ TRAJECTORY = {
 
 
 def _from_trajectory(path, z, n_joints, m_thrusters) -> Experiment:
-    from .mapfile import Raw, SignalSpec, convert
     for need in ("t", "p", "quat"):
         if need not in z:
             raise UsageError(f"{path}: no array {need!r}: neither a trajectory.npz of uvms simulate "
@@ -133,7 +132,6 @@ def read_npz(path, n_joints=None, m_thrusters=None) -> Experiment:
 
 def read(path: Path, fspec, specs, m_thrusters=None) -> dict:
     """{key: Raw} of the map's signals from the npz file `path` (module notes)."""
-    from .mapfile import Raw
     z = _load(Path(path))
     out = {}
     for s in specs:

@@ -28,6 +28,7 @@ import numpy as np
 
 from ..errors import UsageError
 from . import checks
+from .spec import Raw
 
 EXTRA = "pip install 'uvms-jax[logs]'"
 DEFAULT_FIELDS = {
@@ -100,7 +101,6 @@ def _stamp(msg):
 
 def read(path: Path, fspec, specs, m_thrusters=None) -> dict:
     """{key: Raw} of the map's signals from the bag `path` (module notes)."""
-    from .mapfile import Raw
     path = Path(path)
     if not path.exists():
         raise UsageError(f"{path}: no such bag")
