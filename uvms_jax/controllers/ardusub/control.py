@@ -50,7 +50,7 @@ def wrap_pi(a):
 def lowpass_alpha(dt, cutoff_hz):
     """calc_lowpass_alpha_dt (AP_Math.cpp): α = dt / (dt + RC), RC = 1/(2π f_c); α = 1 (no
     filter) for f_c <= 0 or dt <= 0."""
-    on = (cutoff_hz > 0) & (dt > 0)
+    on = (jnp.asarray(cutoff_hz) > 0) & (jnp.asarray(dt) > 0)
     rc = 1.0 / (2.0 * math.pi * jnp.where(on, cutoff_hz, 1.0))
     return jnp.where(on, dt / (dt + rc), 1.0)
 
@@ -93,8 +93,8 @@ def inv_sqrt_controller(output, p, d_max):
         |v| < d_max / p:     e = v / p
         otherwise:           e = sign(v) (d_max/(2 p²) + v²/(2 d_max))"""
     v = jnp.asarray(output)
-    has_d = d_max > 0
-    has_p = p != 0
+    has_d = jnp.asarray(d_max) > 0
+    has_p = jnp.asarray(p) != 0
     d = jnp.where(has_d, d_max, 1.0)
     p_s = jnp.where(has_p, p, 1.0)
     linear = v / p_s
