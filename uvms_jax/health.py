@@ -46,7 +46,6 @@ import math
 
 import jax.numpy as jnp
 
-from . import kinematics
 from . import spatial as sp
 from .actuators import _trail, thrust_command
 from .types import Model, State
@@ -105,19 +104,29 @@ def restoring_truth(model: Model, q):
     """Θ_g = [B − W, W r_g − B r_b] (4, *b) of the whole UVMS at joint angles q (n, *b), summed
     over the vehicle and every link with their centres in the vehicle frame B (the Θ_g of
     `controllers.common.system_restoring_params`, without the bias forces): Θ_1 = Σ_i B_i − W_i,
-    Θ_m = Σ_i W_i r_g,i − B_i r_b,i. Batched q needs a model in the same layout (`broadcast_model`)."""
-    zero = jnp.zeros((3,) + q.shape[1:], q.dtype)
-    quat = jnp.concatenate([jnp.ones_like(zero[:1]), zero])                            # identity: frame B
-    R, p = kinematics.link_poses(model, State(p=zero, quat=quat, nu=jnp.concatenate([zero, zero]), q=q,
-                                              qd=jnp.zeros_like(q)))
-    r_g = kinematics.points_world(R, p, kinematics.com_points(model))
-    r_b = kinematics.points_world(R, p, kinematics.cob_points(model))
-    v, arm, g = model.vehicle, model.arm, model.gravity
-    W = [v.weight] + [arm.mass[i] * g for i in range(model.n_joints)]
-    B = [model.rho * g * v.volume] + [model.rho * g * arm.volume[i] for i in range(model.n_joints)]
-    theta_1 = sum(b - w for b, w in zip(B, W)) * jnp.ones_like(zero[0])
-    theta_m = sum(w * rg - b * rb for w, rg, b, rb in zip(W, r_g, B, r_b))
-    return jnp.concatenate([theta_1[None], theta_m])
+    Θ_m = Σ_i W_i r_g,i − B_i r_b,i. Batched q needs a model in the same layout (`broadcast_model`).
+
+    The forward kinematics of `kinematics.link_poses` in matrix form (einsum over whole 3-vectors
+    and 3 × 3 matrices, not entry by entry): the same numbers in a tenth of the program, which
+    every mission program of an adaptive controller carries (`finish`)."""
+    arm, v, g = model.arm, model.vehicle, model.gravity
+    b = q.shape[1:]
+    eye = jnp.eye(3, dtype=q.dtype).reshape((3, 3) + (1,) * len(b))
+    mm = lambda A, B: jnp.einsum("ij...,jk...->ik...", A, B)
+    mv = lambda A, x: jnp.einsum("ij...,j...->i...", A, x)
+    R, p = eye, jnp.zeros((3,) + b, q.dtype)                        # frame B in B
+    W, B = v.weight, model.rho * g * v.volume
+    theta_1 = (B - W) * jnp.ones(b, q.dtype)                        # Θ_1 = Σ B_i − W_i
+    theta_m = W * v.com - B * v.cob                                 # Θ_m = Σ W_i r_g,i − B_i r_b,i
+    for i in range(model.n_joints):
+        a, s, c = arm.axis[i], jnp.sin(q[i]), jnp.cos(q[i])
+        rot = c * eye + s * sp.skew(a) + (1 - c) * jnp.einsum("i...,j...->ij...", a, a)   # Rodrigues
+        p = p + mv(R, arm.joint_p[i])                               # B_p_i = B_p_parent + B_R_parent p_j
+        R = mm(R, mm(arm.joint_R[i], rot))                          # B_R_i = B_R_parent R_j Rot(a_i, q_i)
+        W_i, B_i = arm.mass[i] * g, model.rho * g * arm.volume[i]
+        theta_1 = theta_1 + B_i - W_i
+        theta_m = theta_m + W_i * (p + mv(R, arm.com[i])) - B_i * (p + mv(R, arm.cob[i]))
+    return jnp.concatenate([theta_1[None], theta_m * jnp.ones((3,) + b, q.dtype)])
 
 
 def system_weight(model: Model):
