@@ -77,7 +77,7 @@ def _messages(path: Path, types):
         with contextlib.redirect_stdout(sink), contextlib.redirect_stderr(sink):
             log = DFReader.DFReader_binary(str(path), zero_time_base=False)
             names = {fmt.name for fmt in log.formats.values()}
-            while True:
+            while types:
                 m = log.recv_match(type=list(types))
                 if m is None:
                     break
