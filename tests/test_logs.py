@@ -480,7 +480,7 @@ def test_nan_rows_dropped_and_duplicates_kept_first_on_request(tmp_path):
     rows = [[0.0, 1, 2, 3], [0.1, 1, float("nan"), 3], [0.2, 4, 5, 6], [0.2, 7, 8, 9], [0.3, 1, 2, 3]]
     (exp,) = logs.read(_nav(tmp_path, rows, 'on_nan = "drop"\nduplicates = "first"'))
     np.testing.assert_allclose(exp["position"].t, [0.0, 0.2, 0.3])
-    np.testing.assert_allclose(exp["position"].y[1], [5, 4, -6][::-1][::-1] if False else [4, 5, 6])
+    np.testing.assert_allclose(exp["position"].y[1], [4, 5, 6])
 
 
 def test_repeated_values_at_new_stamps_are_kept(tmp_path):
@@ -642,3 +642,34 @@ def test_hinsdale_makes_physical_sense(hinsdale):
         roll = np.unwrap(units.quat_to_euler(imu.y)[:, 0])
         integrated = np.concatenate([[0], np.cumsum(np.diff(imu.t) * e["omega"].at(imu.t)[1:, 0])])
         assert np.abs((integrated - (roll - roll[0]))).max() < np.radians(5), (e.name, t0, t1)
+
+
+def _yaml_lists(path):
+    """{key: [numbers]} of the commanded-move yaml files (flat lists only; no yaml package)."""
+    out, key = {}, None
+    for line in path.read_text().splitlines():
+        if line.startswith("- ") and key:
+            out[key].append(float(line[2:]))
+        elif line.endswith(":"):
+            key = line[:-1]
+            out[key] = []
+        else:
+            key = None
+    return out
+
+
+def test_hinsdale_joints_follow_the_commanded_moves(hinsdale):
+    """The map's joint columns (e, d, c, b, raw Reach values) start and end where the commanded
+    quintic moves do (yaml start_pos / end_pos in the order a, b, c, d, e): the columns are
+    the preset's joints in its order, with no offset."""
+    data = HINSDALE.parent
+    for e in hinsdale:
+        if e.name.startswith("traj_alt_"):
+            code = e.name[len("traj_alt_"):]
+            path = data / "combo_traj_yaml_files_otherhome" / f"traj{code[:3]}" / f"traj{code}.yaml"
+        else:
+            path = data / "combo_traj_yaml_files_fullrange2" / e.name.split("-")[0] / f"{e.name}.yaml"
+        move = _yaml_lists(path)
+        start, end = (np.asarray(move[k])[[4, 3, 2, 1]] for k in ("start_pos", "end_pos"))
+        np.testing.assert_allclose(e["q"].y[0], start, atol=0.1, err_msg=e.name)
+        np.testing.assert_allclose(e["q"].y[-1], end, atol=0.15, err_msg=e.name)
