@@ -559,7 +559,7 @@ def test_read_file_refuses_what_needs_a_map(tmp_path):
     one_line(e, "bad.npz", "not an npz")
 
 
-def test_missing_topic_and_message_are_named(tmp_path):
+def test_missing_topic_and_joint_are_named(tmp_path):
     tr = truth(n=20)
     bag = _write_bag(tmp_path / "bag", tr, "mcap")
     mp = write_map(tmp_path / "map.toml", BAG_MAP.format(bag=bag.name).replace('"/imu"', '"/imuu"'))
@@ -570,6 +570,10 @@ def test_missing_topic_and_message_are_named(tmp_path):
     with pytest.raises(UsageError) as e:
         logs.read(mp, n_joints=N_J)
     one_line(e, "/joints", "no joint 'axis_f'")
+
+
+def test_missing_dataflash_message_and_field_are_named(tmp_path):
+    tr = truth(n=20)
     _write_bin(tmp_path / "fc.bin", tr)
     mp = write_map(tmp_path / "map.toml", '[files.fc]\npath = "fc.bin"\n[signals.depth]\nfile = "fc"\nmessage = "BAR0"\n')
     with pytest.raises(UsageError) as e:

@@ -42,7 +42,7 @@ def read_file(path, n_joints=None, m_thrusters=None):
     if suffix in (".csv", ".txt"):
         from .csv_reader import read_wide
         return read_wide(p, n_joints, m_thrusters)
-    if suffix in (".bin", ".log"):
+    if suffix == ".bin":
         from .dataflash_reader import read_default
         return read_default(p, n_joints, m_thrusters)
     raise UsageError(f"{path}: a {suffix or 'suffix-less'} log needs a map file (docs/formats.md#logs); "

@@ -55,7 +55,7 @@ SIGNAL_KEYS = ("file", "columns", "column", "field", "topic", "message", "instan
 EXPERIMENT_KEYS = ("name", "files", "window", "time_zero", "notes")
 FORMATS = ("csv", "npz", "rosbag", "dataflash")
 SUFFIXES = {".csv": "csv", ".txt": "csv", ".tsv": "csv", ".npz": "npz", ".db3": "rosbag", ".mcap": "rosbag",
-            ".bin": "dataflash", ".log": "dataflash"}
+            ".bin": "dataflash"}
 FLAG = "--logs"
 # the map file as one of the project's input-file kinds (sweeps/config/files.py: the one reader
 # of input files; its messages name the flag and the kind)
