@@ -323,3 +323,51 @@ def test_montecarlo_runs_a_users_controller_beside_a_builtin(capsys, tmp_path):
     assert rc == 2 and "named 'cascade_pid', as another one" in err
     rc, _, err = run(capsys, "montecarlo", "--controllers", "pid,nope.py:c", "--model", MODEL, "--out", tmp_path / "y")
     assert rc == 2 and "--controllers nope.py: no such file" in err and not (tmp_path / "y").exists()
+
+
+THRUSTERS = '''
+import jax.numpy as jnp
+from uvms_jax.controllers import Controller, Gain, GainSpec
+from uvms_jax.controllers.common import pose_error
+
+SPEC = GainSpec((Gain("k", "scalar", 2.0, lower=0.0, upper=10.0, unit="N/m"),))
+
+
+def thrust_p(facts):
+    T = jnp.asarray(facts.allocation)
+    T_pinv = jnp.linalg.pinv(T)                    # f = T⁺ (k e): thrusts of a proportional wrench
+
+    def step(gains, state, nominal, meas, ref, dt):
+        e, _ = pose_error(meas.state, ref)
+        return T_pinv.astype(e.dtype) @ (gains.k * e), state
+
+    return Controller(lambda *a: (), step, spec=SPEC, kind="thrusters", name="thrust_p")
+'''
+
+
+def test_a_thrusters_controller_runs_as_the_wrench_of_its_thrusts(capsys, tmp_path):
+    """kind "thrusters": step returns f (m,), the commands run τ_v = T f (`thrusters.as_wrench`);
+    the contract checks f's length against the model's thrusters (nothing compiled); a model
+    without thrusters exits 2. (A factory's table name is its attribute's: `thrust_p`.)"""
+    import jax.numpy as jnp
+    import uvms_jax as u
+    from sweeps.config.job import build
+    from uvms_jax import scenarios
+    from uvms_jax.controllers import Measurement, nominal_from_model
+    f = tmp_path / "thrust_p.py"
+    f.write_text(THRUSTERS)
+    model = u.load_preset("bluerov2_heavy_alpha5")
+    m = build(model, "S1", f"{f}:thrust_p", None, 0.05, jnp.float64)
+    assert m.vehicle.kind == "vehicle" and m.controller_name == "thrust_p"
+    x0 = scenarios.initial_state(m.scenario, m.q0)
+    ref = scenarios.reference(m.scenario, jnp.asarray(1.0), m.q0)
+    meas = Measurement(state=x0, tau_applied=jnp.zeros(6 + model.n_joints))
+    tau, _ = m.vehicle.step(m.gains.vehicle, (), m.nominal, meas, ref, 0.01)
+    e, _ = u.controllers.pose_error(x0, ref)
+    np.testing.assert_allclose(np.asarray(tau), 2.0 * np.asarray(e), atol=1e-9)       # T T⁺ (k e) = k e
+    bad = tmp_path / "thrust_wrong.py"
+    bad.write_text(THRUSTERS.replace("T_pinv.astype(e.dtype) @ (gains.k * e)", "(gains.k * e)"))
+    rc, _, err = run(capsys, "check-controller", f"{bad}:thrust_p", "--preset", "bluerov2_heavy_alpha5")
+    assert rc == 2 and "returned tau of shape (6,)" in err and "(8,)" in err
+    rc, _, err = run(capsys, "check-controller", f"{f}:thrust_p", "--model", MODEL)
+    assert rc == 2 and "needs a model with thrusters" in err

@@ -173,7 +173,8 @@ def facts_of(model, dt: float):
 def instantiate(entry: Entry, facts):
     """The entry's Controller for the plant's facts, its gain spec checked; UsageError
     naming the reference on a factory that fails or returns something else, a missing spec,
-    a kind other than vehicle/whole, or a bad gain entry."""
+    a kind other than vehicle/whole/thrusters (thrusters on a model without them), or a bad
+    gain entry."""
     from uvms_jax import controllers as C
     try:
         ctrl = C.instantiate(entry.entry, facts)
@@ -184,9 +185,12 @@ def instantiate(entry: Entry, facts):
     if ctrl.spec is None:
         raise UsageError(f"--controller {entry.ref}: the Controller has no gain spec (Controller(init, step, "
                          "spec=GainSpec(...)); docs/controllers.md)")
-    if ctrl.kind not in ("vehicle", "whole"):
-        raise UsageError(f"--controller {entry.ref}: kind must be 'vehicle' (τ_v (6,)) or 'whole' (τ (6 + n,)), "
-                         f"got {ctrl.kind!r}")
+    if ctrl.kind not in ("vehicle", "whole", "thrusters"):
+        raise UsageError(f"--controller {entry.ref}: kind must be 'vehicle' (τ_v (6,)), 'whole' (τ (6 + n,)) or "
+                         f"'thrusters' (f (m,)), got {ctrl.kind!r}")
+    if ctrl.kind == "thrusters" and facts.n_thrusters == 0:
+        raise UsageError(f"--controller {entry.ref}: a 'thrusters' controller needs a model with thrusters "
+                         "([actuators] allocation; e.g. --preset bluerov2_heavy_alpha5)")
     try:
         ctrl.spec.check(facts.n_joints)
     except ValueError as e:

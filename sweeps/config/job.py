@@ -29,7 +29,8 @@ def check_contract(ctrl, label, model, scn, q0, nominal, gains, dtype):
     meas = Measurement(state=x0, tau_applied=jnp.zeros(6 + model.n_joints, dtype))
     ref = scenarios.reference(scn, jnp.asarray(0.0, dtype), q0)
     try:
-        return contract.check(ctrl, gains, nominal, meas, ref, scn.dt, model.n_joints, label=label)
+        return contract.check(ctrl, gains, nominal, meas, ref, scn.dt, model.n_joints, label=label,
+                              n_thrusters=int(model.actuators.allocation.shape[-1]))
     except contract.ContractError as e:
         raise UsageError(str(e)) from None
 
@@ -127,6 +128,9 @@ def build(model, scenario: str, controller: str, gains_file=None, duration=None,
         planner, planner_params = ik.make(), ik.IKParams.default(q0, dtype)
     nominal = u.cast(common.nominal_from_model(model), dtype)
     check_contract(vehicle, f"--controller {entry.ref}", model, scn, q0, nominal, gains.vehicle, dtype)
+    if vehicle.kind == "thrusters":                 # f (m,) -> τ_v = T f, run as a vehicle controller
+        from uvms_jax.controllers import thrusters
+        vehicle = thrusters.as_wrench(vehicle, facts_of(model, scn.dt).allocation)
     return Mission(model=model, scenario=scn, controller=make_controller(vehicle), gains=gains,
                    nominal=nominal, q0=q0, planner=planner, planner_params=planner_params,
                    name=scenario, controller_name=entry.name, sensors=spec,

@@ -13,7 +13,7 @@ and the commands resolve built-ins and user controllers through the same path
 """
 
 from .base import KINDS, Controller, Facts, Measurement, Nominal, Reference
-from . import ardusub, common, joint_pid, pid, proposed, robust, smc, spec, switch
+from . import ardusub, common, joint_pid, pid, proposed, robust, smc, spec, switch, thrusters
 from .spec import Gain, GainSpec
 from .common import Combined, combine, nominal_from_model, pose_error, restoring_params, restoring_regressor
 

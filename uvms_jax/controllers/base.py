@@ -23,7 +23,10 @@ names, shapes, defaults, bounds, units, scales: `uvms_jax.controllers.spec`) and
 * "vehicle": the body wrench τ_v (6,) [N, N m], FRD body axes X Y Z K M N; the commands
   run it beside a joint controller (`common.combine`, the joint PID by default);
 * "joints": the joint torques τ_q (n,) [N m];
-* "whole": τ = [τ_v; τ_q] (6 + n,), vehicle and arm together.
+* "whole": τ = [τ_v; τ_q] (6 + n,), vehicle and arm together;
+* "thrusters": the thrusts f (m,) [N] of the model's m thrusters, in its allocation order;
+  the commands turn them into the body wrench τ_v = T f (`thrusters.as_wrench`) and run it
+  beside the joint controller like a "vehicle" controller.
 
 What a controller may know of the plant beyond `nominal` is static (`Facts`: the number of
 joints and thrusters, the allocation matrix, the control period): a factory
@@ -41,7 +44,7 @@ import jax
 from ..types import State, _pytree
 from .spec import GainSpec
 
-KINDS = ("vehicle", "joints", "whole")
+KINDS = ("vehicle", "joints", "whole", "thrusters")
 
 
 @_pytree
@@ -96,9 +99,10 @@ class Controller:
     name: str = ""
     doc: str = ""
 
-    def out_size(self, n_joints: int) -> int:
-        """Length of the τ that `step` returns (6, n or 6 + n)."""
-        return {"vehicle": 6, "joints": int(n_joints), "whole": 6 + int(n_joints)}[self.kind]
+    def out_size(self, n_joints: int, n_thrusters: int = 0) -> int:
+        """Length of the τ that `step` returns (6, n, 6 + n or m)."""
+        return {"vehicle": 6, "joints": int(n_joints), "whole": 6 + int(n_joints),
+                "thrusters": int(n_thrusters)}[self.kind]
 
 
 @dataclasses.dataclass(frozen=True)

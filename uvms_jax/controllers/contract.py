@@ -58,7 +58,8 @@ def _describe(x) -> str:
     return f"{tuple(x.shape)} {x.dtype}" if hasattr(x, "shape") else repr(x)
 
 
-def check(controller: Controller, gains, nominal, meas, ref, dt, n_joints: int, label: str = "controller"):
+def check(controller: Controller, gains, nominal, meas, ref, dt, n_joints: int, label: str = "controller",
+          n_thrusters: int = 0):
     """ContractError (one line, starting with `label`) if `controller` breaks the contract
     on these example arguments (module notes); returns the abstract (τ, state)."""
     state0 = _trace(controller.init, f"{label}: init", gains, nominal, meas, ref)
@@ -68,7 +69,7 @@ def check(controller: Controller, gains, nominal, meas, ref, dt, n_joints: int, 
         raise ContractError(f"{label}: step {_where(controller.step)} must return (tau, state), "
                             f"got {type(out).__name__}")
     tau, state1 = out
-    want = (controller.out_size(n_joints),)
+    want = (controller.out_size(n_joints, n_thrusters),)
     if not hasattr(tau, "shape") or tuple(tau.shape) != want or not jnp.issubdtype(tau.dtype, jnp.floating):
         raise ContractError(f"{label}: step {_where(controller.step)} returned tau of shape {_describe(tau)}; "
                             f"a {controller.kind} controller returns {want} floats")
