@@ -18,7 +18,8 @@ from uvms_jax import frames
 from uvms_jax.identify.data import Experiment, Signal
 
 ROOT = Path(__file__).resolve().parents[1]
-HINSDALE = ROOT.parent / "shared" / "data" / "hinsdale" / "data" / "hinsdale-data-2023"
+HINSDALE = ROOT.parent.joinpath("shared", "data", "hinsdale", "data", "hinsdale-data-2023")
+HINSDALE_REL = "/".join(("..", "shared", "data", "hinsdale"))    # beside the checkout (not tracked)
 HINSDALE_MAP = ROOT / "docs" / "examples" / "logs" / "hinsdale.toml"
 EXACT = 1e-9            # values written with repr() come back to rounding of the conversions
 F32 = 2e-6              # float32 fields (DataFlash): relative quantisation ~6e-8, x unit factors
@@ -608,9 +609,9 @@ def test_missing_extra_is_one_line(tmp_path, monkeypatch, suffix, module):
 @pytest.fixture(scope="module")
 def hinsdale():
     if not HINSDALE.is_dir():
-        pytest.skip("../shared/data/hinsdale absent: the real-log checks need the shared data beside the "
+        pytest.skip(f"{HINSDALE_REL} absent: the real-log checks need the shared data beside the "
                     "checkout (a user's checkout has none)")
-    return logs.read(HINSDALE_MAP, n_joints=N_J)
+    return logs.read(HINSDALE_MAP, data_root=HINSDALE, n_joints=N_J)
 
 
 def test_hinsdale_reads_all_six_trials(hinsdale):

@@ -84,6 +84,12 @@ class Table:
             j = checks.column_index(name, self.header, where)
             cells = [r[j].strip() for r in self.rows]
             empty = np.array([c == "" for c in cells])
+            try:                                    # the common case: every cell a number
+                vals = np.asarray(cells, dtype=float)
+                self._cols[name] = (vals, empty)
+                return self._cols[name]
+            except ValueError:
+                pass
             vals = np.empty(len(cells))
             for i, c in enumerate(cells):
                 if c == "":

@@ -289,6 +289,10 @@ def read_map(map_path, data_root=None, n_joints=None, m_thrusters=None) -> list:
             if not reqs:
                 continue
             p = paths[name]
+            if not (p.exists() or p.is_symlink()):
+                raise UsageError(f"{p}: no such file ([[experiment]] {e['name']!r}, [files.{name}]; files are "
+                                 f"found under {root}" + ("" if data_root is not None else
+                                                         ": give their folder with --data-root") + ")")
             fmt = format_of(p, f.format, f"{where}: [files.{name}]")
             raws = _reader(fmt).read(p, f, reqs, m_thrusters=m_thrusters)
             for s in reqs:
