@@ -29,6 +29,15 @@ def common(p: argparse.ArgumentParser, model=True):
                    help="do not use the persistent compilation cache (also UVMS_NO_CACHE=1)")
 
 
+def params_flag(p: argparse.ArgumentParser):
+    """--params, on simulate, sweep, montecarlo and tune."""
+    p.add_argument("--params", default=None, metavar="FILE",
+                   help="an ArduPilot parameter file (Mission Planner NAME,VALUE, MAVProxy NAME VALUE or "
+                        "QGroundControl's tab-separated dump; ArduSub 4.5 or 4.7 names) seeding the ardusub "
+                        "controller's gains: the vehicle's own parameters, its Sub defaults where the file is "
+                        "silent; names the controller does not use are ignored (docs/formats.md#params)")
+
+
 def print_job_flag(p: argparse.ArgumentParser):
     """--print-job, on every mission command (simulate, table, sweep, montecarlo, tune)."""
     p.add_argument("--print-job", action="store_true",

@@ -33,7 +33,7 @@ from ..config.uncertainty import (DEFAULT_FAILURE, DIST_KEYS, draw_model_values,
 from ..engine import montecarlo as engine
 from ..errors import UsageError
 from ..plots import montecarlo_boxplots as _boxplots
-from .flags import common, distributed_flags, mission_flags, plant_args, plant_flags, print_job_flag
+from .flags import common, distributed_flags, mission_flags, params_flag, plant_args, plant_flags, print_job_flag
 
 
 def add_parser(sub):
@@ -60,6 +60,7 @@ def add_parser(sub):
     common(mc)
     mission_flags(mc, controller_help="synonym of --controllers")
     plant_flags(mc)
+    params_flag(mc)
     print_job_flag(mc)
     mc.set_defaults(controller=None)           # --controller / --controllers: see controllers_of
     mc.add_argument("--controllers", default=None,
@@ -144,7 +145,10 @@ def run(args) -> int:
         values = draw_model_values(study.unc, study.samples, np.random.default_rng(study.seed))
         spec = scenarios.DisturbanceSpec(**{k: study.unc[k][1]["value"] for k in DIST_KEYS if k in study.unc})
         scn = scenario_of(args, dtype)                          # --scenario's name or --mission's Scenario
-        sets = [{c: build(base, scn, study.refs.get(c, c), f, args.duration, dtype, args.current_model, **study.plant)
+        if args.params is not None and "ardusub" not in study.controllers:
+            raise UsageError(f"--params {args.params} seeds the ardusub controller: add it to --controllers")
+        sets = [{c: build(base, scn, study.refs.get(c, c), f, args.duration, dtype, args.current_model,
+                          params=args.params if c == "ardusub" else None, **study.plant)
                  for c in CONTROLLERS + tuple(study.refs)} for f in study.gain_files]
         for c in study.refs:
             if sets[0][c].vehicle.kind != "vehicle":

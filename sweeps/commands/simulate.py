@@ -23,7 +23,7 @@ from ..errors import UsageError
 from ..output import model_info, plant_info, run_info, write_json
 from ..plots import simulate_figures as _plots
 from ..progress import Progress, cache_hint
-from .flags import common, mission_flags, plant_args, plant_flags, print_job_flag
+from .flags import common, mission_flags, params_flag, plant_args, plant_flags, print_job_flag
 
 
 def add_parser(sub):
@@ -47,6 +47,7 @@ def add_parser(sub):
     common(s)
     mission_flags(s)
     plant_flags(s)
+    params_flag(s)
     print_job_flag(s)
     s.add_argument("--uncertainty", default=None, metavar="FILE",
                    help="disturbance spreads TOML ([uncertainty.NAME] value = x, the disturbance quantities "
@@ -92,7 +93,7 @@ def run(args) -> int:
     with Store.open(out, "simulate") as store:
         model = resolve_model(args)
         mission = build(model, scenario_of(args, dtype), args.controller, args.gains, args.duration, dtype,
-                        args.current_model, **plant)
+                        args.current_model, params=args.params, **plant)
         seed = args.seed if args.seed is not None else 0
         job = describe("simulate", args, model, [mission], seed=seed,
                        disturbance=None if spec is None else dataclasses.asdict(spec))

@@ -26,7 +26,7 @@ from ..config.models import resolve_model
 from ..errors import UsageError
 from ..config.design import parse
 from ..plots import read_results, sweep_figure as figure, sweep_figures_extra as figures_extra  # noqa: F401
-from .flags import common, current_model_flag, distributed_flags, mission_file_flag, plant_args, plant_flags, print_job_flag
+from .flags import common, current_model_flag, distributed_flags, mission_file_flag, params_flag, plant_args, plant_flags, print_job_flag
 
 
 def add_parser(sub):
@@ -53,6 +53,7 @@ def add_parser(sub):
     mission_file_flag(w)                       # wins over the design's scenario / mission
     w.add_argument("--duration", type=float, default=None, help="mission length [s] (default: the scenario's 50 s)")
     plant_flags(w)
+    params_flag(w)
     print_job_flag(w)
     distributed_flags(w)
     return w
@@ -146,7 +147,7 @@ def run(args) -> int:
         dtype = jnp.float64 if args.x64 else jnp.float32
         model = resolve_model(args)
         mission = build(model, mf.scenario(dtype) if mf else design.scenario, design.controller, None,
-                        args.duration, dtype, args.current_model, **plant)
+                        args.duration, dtype, args.current_model, params=args.params, **plant)
         check_params(design.params, mission.spec, mission.model.n_joints, str(args.design))
         N = design.table.shape[0]
         chunk = min(args.chunk or DEFAULT_CHUNK, N)

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import time
 
 import numpy as np
@@ -32,7 +33,7 @@ import numpy as np
 from ..config.models import resolve_model
 from ..errors import UsageError
 from ..config.tune import DEFAULTS, resolve  # noqa: F401  (DEFAULTS: the [tune] keys)
-from .flags import CONTROLLER_HELP, common, current_model_flag, mission_file_flag, plant_flags, print_job_flag
+from .flags import CONTROLLER_HELP, common, current_model_flag, mission_file_flag, params_flag, plant_flags, print_job_flag
 from ..columns import J_NAMES, MARGINS, param_columns
 from ..output import write_json
 
@@ -112,6 +113,17 @@ def add_parser(sub):
                         "tuning seed (e.g. --seeds 16 for 16 plants) and per held-out seed. Default: the "
                         "disturbance spreads of uvms montecarlo's default spec on the nominal plant")
     plant_flags(t)
+    params_flag(t)
+    t.add_argument("--export-params", default=None, metavar="FILE",
+                   help="also write the tuned gains of the ardusub controller as an ArduPilot parameter file "
+                        "to load in QGroundControl or MAVProxy: only the tuned parameters, sorted, with a # "
+                        "header (mission, loss, date); values outside ArduSub's declared ranges are warned about")
+    t.add_argument("--params-format", default=None, choices=("mp", "mavproxy", "qgc"),
+                   help="layout of --export-params: mp (Mission Planner NAME,VALUE; default) | mavproxy "
+                        "(NAME VALUE) | qgc (QGroundControl's tab-separated vehicle component NAME VALUE type)")
+    t.add_argument("--firmware", default=None,
+                   help="ArduSub version the exported names and units are for: 4.5 (default) | 4.7 (PSC_* "
+                        "renamed, e.g. PSC_POSZ_P -> PSC_D_POS_P, and the acceleration-loop gains x 0.1)")
     print_job_flag(t)
     common(t)
     return t
@@ -173,7 +185,8 @@ def _setup(args, cfg, say):
     base = resolve_model(args)
     plant = {k: cfg[k] for k in ("control_dt", "substeps", "delay", "sensors")}
     from ..config.mission_args import scenario_for
-    missions = [build(base, scenario_for(cfg, s, dtype), cfg["controller"], cfg["gains"], cfg["duration"], dtype, cfg["current_model"], **plant)
+    missions = [build(base, scenario_for(cfg, s, dtype), cfg["controller"], cfg["gains"], cfg["duration"], dtype,
+                      cfg["current_model"], params=cfg["params"], **plant)
                 for s in cfg["scenarios"]]
     spec, model_unc = robust_spec(cfg["uncertainty"])
     try:
@@ -282,9 +295,10 @@ def _run(args, cfg, store) -> int:
         report["baselines"]["gradient"].update(holdout_loss=float(sum(v["loss"] for v in tuned_held)),
                                                holdout_diverged=int(sum(v["diverged"] for v in tuned_held)))
         write_json(out / "report.json", report)
-    store.write_manifest({**manifest, "complete": True})
+    exported = _export_params(cfg, space, tuned, history, say)
+    store.write_manifest({**manifest, "complete": True, "export_params": exported})
     say(f"wrote {out}/gains.toml, history.csv, report.json, report.md, loss.png"
-        + (", margins.png" if certified else ""))
+        + (", margins.png" if certified else "") + (f", {exported['file']}" if exported else ""))
     return 0
 
 
@@ -369,6 +383,23 @@ def _best_from(state_path):
     with np.load(state_path) as z:
         theta, loss = np.asarray(z["best_theta"]), np.asarray(z["best_loss"])
     return theta if theta.ndim == 1 else theta[int(np.argmin(np.nan_to_num(loss, nan=np.inf)))]
+
+
+def _export_params(cfg, space, tuned, history, say):
+    """--export-params: the tuned gains (the free ones) as an ArduPilot parameter file
+    (`config.params_file`); the manifest's record of it, or None without the flag."""
+    if cfg["export_params"] is None:
+        return None
+    from ..config import params_file
+    names = sorted({g.name for g in space.groups})
+    values = params_file.export_values(tuned, names)
+    best = min((r["loss"] for r in history if math.isfinite(r["loss"])), default=None)
+    warnings = params_file.write(cfg["export_params"], values, cfg["params_format"], cfg["firmware"],
+                                 mission=",".join(cfg["scenarios"]), loss=best)
+    for w in warnings:
+        say("  " + w)
+    return {"file": str(cfg["export_params"]), "format": cfg["params_format"], "firmware": cfg["firmware"],
+            "parameters": names, "warnings": warnings}
 
 
 def _write_gains(path, controller, vehicle, joints, writer):

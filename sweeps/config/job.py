@@ -18,6 +18,18 @@ from .controllers import facts_of, instantiate, resolve
 from .gains import read_gains_file
 
 
+def params_gains(path, entry, spec, n_joints):
+    """The ardusub controller's gains from the ArduPilot parameter file `path` (its Sub defaults
+    where the file is silent; `config.params_file`); UsageError for another controller."""
+    from uvms_jax.controllers.ardusub import params as P
+    from . import params_file
+    pf = params_file.read(path)
+    if set(spec.names) != set(P.NAMES):
+        raise UsageError(f"--params {path}: ArduPilot parameters seed the ardusub controller's gains; "
+                         f"--controller {entry.ref} has gains of other names (use --gains FILE)")
+    return params_file.ardusub_gains(pf, n_joints)
+
+
 def check_contract(ctrl, label, model, scn, q0, nominal, gains, dtype):
     """The controller contract (`uvms_jax.controllers.contract`) on the mission's initial
     state and reference, by abstract evaluation (nothing compiled); UsageError in one line.
@@ -79,14 +91,15 @@ def _sensors_of(sensors, n_joints, dtype, dt):
 
 
 def build(model, scenario: str, controller: str, gains_file=None, duration=None, dtype=None,
-          current_model=None, control_dt=None, substeps=None, delay=None, sensors=None) -> Mission:
+          current_model=None, control_dt=None, substeps=None, delay=None, sensors=None, params=None) -> Mission:
     """A Mission from names (UsageError on unknown names or bad gains); controller: a
     --controller reference (a built-in name, FILE.py:ATTR, module:ATTR or an entry point:
     `config.controllers`) or a resolved `Entry`; current_model
     "fossen" (None: the default) | "relative" (`uvms_jax.types.Current`); control_dt [s],
     substeps, delay [control periods] (`plant_settings`; None: the scenario's 0.01 s, 1, 0);
     sensors: a sensors TOML path (docs/formats.md#sensors) or a `uvms_jax.sensors.Sensors`
-    (None: ideal sensors)."""
+    (None: ideal sensors); params: an ArduPilot parameter file (--params, docs/formats.md#params)
+    whose values seed the ardusub controller's gains (the gains file then sets the joints only)."""
     import jax.numpy as jnp
     import uvms_jax as u
     from uvms_jax import ik, scenarios
@@ -119,8 +132,13 @@ def build(model, scenario: str, controller: str, gains_file=None, duration=None,
     vehicle_gains, joint_gains = vehicle.spec.defaults(n, dtype), joints.spec.defaults(n, dtype)
     if gains_file:
         tables = read_gains_file(gains_file, n, {entry.name: vehicle.spec})
+        if params is not None and entry.name in tables:
+            raise UsageError(f"--params {params} and the [{entry.name}] table of --gains {gains_file} both set the "
+                             "controller's gains: give them in one of the two")
         vehicle_gains = tables.get(entry.name, vehicle_gains)
         joint_gains = tables.get("joints", joint_gains)
+    if params is not None:
+        vehicle_gains = params_gains(params, entry, vehicle.spec, n)
     gains = u.cast(common.Combined(vehicle=vehicle_gains, joints=joint_gains), dtype)
     q0 = jnp.asarray(q0_for(model), dtype)
     planner = planner_params = None

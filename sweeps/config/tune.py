@@ -22,7 +22,8 @@ DEFAULTS = {
     "eps_theta": 1e8, "patience": 15, "time_limit": None, "holdout": 64, "baselines": "",
     "budget_factor": 5.0, "population": 16, "pareto": 0, "uncertainty": None, "current_model": "fossen",
     "control_dt": None, "substeps": None, "delay": None, "sensors": None, "starts": 1, "start_spread": 0.5,
-    "adjoint_clip": None, "mission": None,
+    "adjoint_clip": None, "mission": None, "params": None, "export_params": None, "params_format": "mp",
+    "firmware": "4.5",
 }
 
 
@@ -83,7 +84,20 @@ def resolve(args) -> dict:
         if b not in METHODS:
             raise UsageError(f"--baselines: unknown method {b!r} (choose from {', '.join(METHODS)})")
     cfg["gain_options"] = gain_options(gain_opts, args.config)
+    _check_params(cfg)
     return cfg
+
+
+def _check_params(cfg) -> None:
+    """--params readable, --export-params with a known layout and firmware (before any work)."""
+    from . import params_file
+    if cfg["params"] is not None:
+        params_file.read(cfg["params"])
+    params_file.check_format(cfg["params_format"])
+    params_file.check_firmware(cfg["firmware"])
+    if cfg["export_params"] is not None and cfg["controller"] != "ardusub":
+        raise UsageError(f"--export-params writes the ardusub controller's parameters; --controller is "
+                         f"{cfg['controller']!r} (use --controller ardusub)")
 
 
 def parse_weights(text) -> list:
