@@ -22,9 +22,12 @@ from sweeps.cli import build_parser
 ROOT = Path(__file__).resolve().parents[1]
 DOC = ROOT / "docs" / "formats.md"
 EXAMPLES = ROOT / "docs" / "examples"
-FORMATS = ("model", "urdf", "hydro", "gains", "design", "uncertainty", "disturbances", "tune", "sensors")
+FORMATS = ("model", "urdf", "hydro", "gains", "design", "uncertainty", "disturbances", "tune", "sensors", "logs",
+           "params")
+LANGUAGE = {"urdf": "xml", "params": "text"}     # the examples' fences (toml otherwise)
 N_JOINTS = 6                      # the default preset's joints (the gains examples' [joints])
-FILE_FLAGS = {"model", "hydro", "gains", "uncertainty", "config", "design", "sensors"}   # dests that read a file
+FILE_FLAGS = {"model", "hydro", "gains", "uncertainty", "config", "design", "sensors", "params",
+              "export_params"}   # dests that read (or, export_params, write) a file
 OUTPUTS = {"table1.md", "report.md"}      # files that commands write, named in their help
 REPO_DIRS = ("docs", "sweeps", "uvms_jax", "tuning", "tests", "benchmarks", "notebooks")
 
@@ -140,9 +143,24 @@ def parse_sensors(text, tmp_path):
     return load(_write(tmp_path, text), N_JOINTS, control_dt=0.01)
 
 
+def parse_logs(text, tmp_path):
+    """The map file's own checks (keys, units, frames), reading no log."""
+    import tomllib
+    from sweeps.logs import mapfile
+    return mapfile.parse(tomllib.loads(text), "example")
+
+
+def parse_params(text, tmp_path):
+    """The .params reader, and the ardusub controller's gains from it."""
+    from sweeps.config import params_file
+    pf = params_file.read(_write(tmp_path, text, "example.params"))
+    assert params_file.ardusub_values(pf) and "FRAME_CONFIG" in pf.values
+    return params_file.ardusub_gains(pf, N_JOINTS)
+
+
 PARSERS = {"model": parse_model, "urdf": parse_urdf, "hydro": parse_hydro, "gains": parse_gains,
            "design": parse_design, "uncertainty": parse_uncertainty, "disturbances": parse_disturbances,
-           "tune": parse_tune, "sensors": parse_sensors}
+           "tune": parse_tune, "sensors": parse_sensors, "logs": parse_logs, "params": parse_params}
 
 
 # --- the document -------------------------------------------------------------------
@@ -152,7 +170,7 @@ def test_the_doc_has_one_section_with_one_example_per_format():
     assert tuple(secs) == FORMATS
     for anchor in FORMATS:
         (lang, _), = blocks(secs[anchor])          # exactly one example
-        assert lang == ("xml" if anchor == "urdf" else "toml"), anchor
+        assert lang == LANGUAGE.get(anchor, "toml"), anchor
 
 
 def test_the_doc_links_to_its_own_sections():

@@ -114,19 +114,25 @@ def add_parser(sub):
                         "disturbance spreads of uvms montecarlo's default spec on the nominal plant")
     plant_flags(t)
     params_flag(t)
+    _params_flags(t)
+    print_job_flag(t)
+    common(t)
+    return t
+
+
+def _params_flags(t):
+    """--export-params, --params-format, --firmware: the ardusub controller's parameter file out."""
     t.add_argument("--export-params", default=None, metavar="FILE",
                    help="also write the tuned gains of the ardusub controller as an ArduPilot parameter file "
                         "to load in QGroundControl or MAVProxy: only the tuned parameters, sorted, with a # "
-                        "header (mission, loss, date); values outside ArduSub's declared ranges are warned about")
+                        "header (mission, loss, date); values outside ArduSub's declared ranges are warned about "
+                        "(docs/formats.md#params)")
     t.add_argument("--params-format", default=None, choices=("mp", "mavproxy", "qgc"),
                    help="layout of --export-params: mp (Mission Planner NAME,VALUE; default) | mavproxy "
                         "(NAME VALUE) | qgc (QGroundControl's tab-separated vehicle component NAME VALUE type)")
     t.add_argument("--firmware", default=None,
                    help="ArduSub version the exported names and units are for: 4.5 (default) | 4.7 (PSC_* "
                         "renamed, e.g. PSC_POSZ_P -> PSC_D_POS_P, and the acceleration-loop gains x 0.1)")
-    print_job_flag(t)
-    common(t)
-    return t
 
 
 def _gradient_flags(t):
