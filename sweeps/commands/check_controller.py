@@ -51,11 +51,12 @@ def run(args) -> int:
     n = m.model.n_joints
     print(f"{args.controller}: {m.controller_name} ({m.controller_source}), contract holds on "
           f"{m.model.name} ({n} joints), {args.scenario}")
-    print(f"  {'gain':<14}{'shape':<7}{'default':<28}{'bounds':<18}{'scale':<8}{'tuned':<7}unit: doc")
+    w = max([len(g.name) for g in m.spec.gains] + [4]) + 2                 # the names' column
+    print(f"  {'gain':<{w}}{'shape':<7}{'default':<28}{'bounds':<18}{'scale':<8}{'tuned':<7}unit: doc")
     for g in m.spec.gains:
         d = g.default_values(n)
         text = f"{float(d):g}" if d.ndim == 0 else ("[" + ", ".join(f"{x:g}" for x in d) + "]")
-        print(f"  {g.name:<14}{_shape(g, n):<7}{text[:27]:<28}{f'[{g.lower:g}, {g.upper:g}]':<18}"
+        print(f"  {g.name:<{w}}{_shape(g, n):<7}{text[:27]:<28}{f'[{g.lower:g}, {g.upper:g}]':<18}"
               f"{g.scale:<8}{str(g.tuned).lower():<7}{g.unit}: {g.doc}")
     from ..config.job import check_contract
     _, state = check_contract(m.vehicle, args.controller, m.model, m.scenario, m.q0, m.nominal,
