@@ -325,23 +325,53 @@ def test_controller_at_rest_on_its_reference_commands_nothing():
 
 
 def test_controller_first_step_of_a_depth_step():
-    """1 m deeper (z_t = 2 m, z = 1 m, NEU: alt_t − alt = −100 cm), Sub defaults, dt 0.0025:
-    error band e_min = −(a/(2p²) + v²/(2a)) = −(100/18 + 10000/200) = −55.5 cm (PSC_POSZ_P 3,
-    PILOT_ACCEL_Z 100, descent = PILOT_SPEED_UP 100), so v_t = −sqrt(2·100·(55.5 − 5.5)) = −100
-    cm/s; PSC_VELZ (reset): a_t = 8·(−100) = −800 cm/s²; PSC_ACCZ (reset, a = 0):
-    E = −800, I = 0.1·(−800)·0.0025 = −0.2, out = 0.5·(−800) − 0.2 = −400.2;
-    throttle = 0.001·(−400.2) + 0.5 = 0.0998. The next period's throttle filter:
-    0.5 + α (0.0998 − 0.5), α = lowpass(0.0025, 2 Hz)."""
+    """1 m deeper (z_ref = 2 m, z = 1 m: alt_in = −200 cm, alt = −100 cm NEU), Sub defaults,
+    dt 0.0025. The shaped target starts at the vehicle (init_z_controller) and does not move in
+    the first period (v = a = 0); its new acceleration (shape_pos_vel_accel, WPNAV_SPEED_DN 150,
+    WPNAV_SPEED_UP 250, WPNAV_ACCEL_Z 100, PSC_JERK_Z 50 m/s³ = 5000 cm/s³): e = −100 < 0 so
+    a_lim = 100, K_v = ½·5000/100 = 25, a_tc = 50, l = 50/625 = 0.08:
+    v_t = −sqrt(2·50·(100 − 0.04)) = −sqrt(9996) (inside −150..250); shape_vel_accel: K_a = 50,
+    l = 2, −sqrt(2·5000·(sqrt(9996) − 1)) -> constrained to −100; jerk step 5000·0.0025 = 12.5:
+    a_d = −12.5. update_z_controller: e_z = 0, v_t = 0, PSC_VELZ (reset): 0; a_t = 0 + a_d;
+    PSC_ACCZ (reset, a = 0): E = −12.5, I = 0.1·(−12.5)·0.0025 = −0.003125,
+    out = 0.5·(−12.5) − 0.003125 = −6.253125; throttle = 0.5 − 0.006253125 = 0.493746875.
+    The next period's throttle filter: 0.5 + α (0.493746875 − 0.5), α = lowpass(0.0025, 2 Hz)."""
     c = _heavy()
     g = c.spec.defaults(4)
     m, r = _meas(), _ref([0.0, 0.0, 2.0])
     s = c.init(g, None, m, r)
+    close([s["z_pos"], s["z_vel"], s["z_acc"]], [-100.0, 0.0, 0.0])
     _, s = c.step(g, s, None, m, r, 0.0025)
-    close(s["velz"]["error"], -100.0)
-    close(s["accz"]["integrator"], -0.2)
-    close(s["throttle_in"], 0.0998)
+    close([s["z_pos"], s["z_vel"], s["z_acc"]], [-100.0, 0.0, -12.5])
+    close(s["accz"]["error"], -12.5)
+    close(s["accz"]["integrator"], -0.003125)
+    close(s["throttle_in"], 0.493746875)
     _, s = c.step(g, s, None, m, r, 0.0025)
-    close(s["throttle_f"], 0.5 + control.lowpass_alpha(0.0025, 2.0) * (0.0998 - 0.5))
+    close(s["throttle_f"], 0.5 + control.lowpass_alpha(0.0025, 2.0) * (0.493746875 - 0.5))
+
+
+def test_target_shaping():
+    """control.cpp update_pos_vel_accel: p 0, v 10, a 4, dt 0.5: Δp = 5 + 0.5 -> 5.5, v 12; with
+    limit +1 and a positive position and velocity error both steps are dropped (0, 10); with
+    v = −10 the velocity step 2 is kept (it reduces |v|: −8) and Δp = −4.5 (against the limit).
+    shape_accel: the jerk step j dt. shape_pos_vel_accel_xy toward (100, 0) cm from rest,
+    WPNAV_SPEED 100, WPNAV_ACCEL 250, jerk 500, dt 0.0025: K_v = ½·500/250 = 1, a_tc = 125,
+    |e| = 100 <= l = 125: v_t = 100 (= the speed limit); shape_vel_accel_xy: K_a = 2, l = 125,
+    a_t = 200 along x (inside 250); jerk step 500·0.0025 = 1.25: a = (1.25, 0)."""
+    from uvms_jax.controllers.ardusub import shaping
+    close(shaping.update_pos_vel_accel(0.0, 10.0, 4.0, 0.5, 0.0, 0.0, 0.0), [5.5, 12.0])
+    close(shaping.update_pos_vel_accel(0.0, 10.0, 4.0, 0.5, 1.0, 1.0, 1.0), [0.0, 10.0])
+    close(shaping.update_pos_vel_accel(0.0, -10.0, 4.0, 0.5, 1.0, 1.0, 1.0), [-4.5, -8.0])
+    close(shaping.shape_accel(100.0, 0.0, 5000.0, 0.0025), 12.5)
+    close(shaping.shape_pos_vel_accel(-200.0, 0.0, 0.0, -100.0, 0.0, 0.0, -150.0, 250.0, -100.0, 100.0, 5000.0,
+                                      0.0025), -12.5)
+    z2 = jnp.zeros(2)
+    a = shaping.shape_pos_vel_accel_xy(jnp.asarray([100.0, 0.0]), z2, z2, z2, z2, z2, 100.0, 250.0, 500.0, 0.0025)
+    close(a, [1.25, 0.0])
+    p = params.SPEC.defaults(0)
+    from uvms_jax.controllers.ardusub import position
+    # jerk_xy: PSC_JERK_XY 5 m/s³ = 500 cm/s³ against 0.5 sqrt(250 · 1100°/s² · g) ≈ 1085: 500
+    close(position.jerk_xy(p), 500.0)
 
 
 def test_registry_entry_and_spec():

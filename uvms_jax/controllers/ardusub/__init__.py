@@ -13,10 +13,11 @@ One control period (ArduSub's fast loop, ArduSub/ArduSub.cpp `fast_loop`, in its
  3. the flight mode: the attitude controller (input shaping with ATC_INPUT_TC, quaternion
     error split into thrust vector and heading, the angle loops through the square-root
     controller, rate feed-forward and limits: `attitude`) toward the reference attitude, and
-    the position controller toward the reference position (depth: PSC_POSZ -> PSC_VELZ ->
-    PSC_ACCZ -> throttle around the fixed hover 0.5; horizontal: PSC_POSXY -> PSC_VELXY ->
-    lean-angle-equivalent forward/lateral efforts scaled by ANGLE_MAX, no tilting: `position`),
-    whose outputs the next period's step 2 mixes.
+    the position controller as in guided mode (Guided_PosVelAccel): the reference position,
+    velocity and acceleration are its input, shaped into a jerk-limited target (WPNAV_*,
+    PSC_JERK_*: `shaping`), then depth: PSC_POSZ -> PSC_VELZ -> PSC_ACCZ -> throttle around the
+    fixed hover 0.5; horizontal: PSC_POSXY -> PSC_VELXY -> lean-angle-equivalent forward/lateral
+    efforts scaled by ANGLE_MAX, no tilting (`position`); the next period's step 2 mixes them.
 
 What `step` returns: τ_v = T f (6,) [N, N m], the wrench of the mixer's thrusts through the
 model's allocation T (facts.allocation; the BlueROV2 Heavy's own, `mixer.HEAVY_ALLOCATION`, on
@@ -29,13 +30,14 @@ its limit while another pair cancels, the plant sees the same wrench from smalle
 The loop rate is the mission's control period (`--control-dt`; ArduSub runs at 400 Hz:
 `--control-dt 0.0025`); the plant sub-steps under it. Every gain is an ArduSub parameter in its
 own units (`params.PARAMS`: names, Sub defaults, declared ranges, the 4.7 renames). The carry
-holds the target attitude and rates, every PID's filters and integrator, the throttle
-filter, the last mixer's limit flags and outputs, and the previous vertical velocity.
+holds the target attitude and rates, the shaped position targets, every PID's filters and
+integrator, the throttle filter, the last mixer's limit flags and outputs, and the previous
+vertical velocity.
 
 `smooth=True` (a factory option) replaces the square-root controllers' last clamp and the PID
 integrator clamps by smooth ones for gradient tuning; the default is exact. Both are free of
 NaN gradients. What is reproduced and what is simplified: the module docstrings of `control`,
-`ac_pid`, `attitude`, `position`, `mixer` and `t200`.
+`ac_pid`, `attitude`, `shaping`, `position`, `mixer` and `t200`.
 """
 
 from __future__ import annotations
@@ -45,7 +47,7 @@ import numpy as np
 
 from ... import spatial as sp
 from ..base import Controller, Facts
-from . import ac_pid, attitude, control, mixer, params, position, t200
+from . import ac_pid, attitude, control, mixer, params, position, shaping, t200
 from .params import HOVER, PARAMS, SPEC, THROTTLE_CUTOFF_HZ
 
 NAME = "ardusub"
@@ -74,16 +76,16 @@ def make(facts: Facts = None, smooth: bool = False) -> Controller:
         (relax_attitude_controllers), PIDs reset on their first call, throttle at hover."""
         x = meas.state
         dt_ = x.p.dtype
-        z3, z2, z = jnp.zeros(3, dt_), jnp.zeros(2, dt_), jnp.zeros((), dt_)
+        z = jnp.zeros((), dt_)
         gyro = x.nu[3:]
         rate = ac_pid.pid_init((3,), dt_)
         rate = {**rate, "target": gyro}                               # T = ω_target = gyro: the reset values
-        climb = -_ned_velocity(x)[2] * 100.0
+        v_ned = _ned_velocity(x)
+        climb = -v_ned[2] * 100.0
         return {
             "q_t": x.quat, "w_t": gyro, "w_body": gyro,               # attitude target, its rate, the rate loops' target
             "rate": rate,
-            "velz": ac_pid.pid_init((), dt_), "accz": ac_pid.pid_init((), dt_),
-            "velxy": ac_pid.pid_init((2,), dt_), "limit": z2,
+            **position.init(-x.p[2] * 100.0, climb, x.p[:2] * 100.0, v_ned[:2] * 100.0),
             "throttle_in": jnp.asarray(HOVER, dt_), "throttle_f": jnp.asarray(HOVER, dt_),
             "forward": z, "lateral": z,
             "thr_lower": jnp.asarray(False), "thr_upper": jnp.asarray(False),
@@ -112,17 +114,21 @@ def make(facts: Facts = None, smooth: bool = False) -> Controller:
         # 3a. attitude controller toward the reference (input_quaternion, attitude_controller_run_quat)
         q_t, w_t = attitude.input_quaternion(p, s["q_t"], s["w_t"], ref.quat, ref.nu[3:], dt, smooth)
         w_body, q_t = attitude.run_quat(p, q_t, w_t, x.quat, gyro, dt, smooth)
-        # 3b. depth (update_z_controller), NEU cm
+        # 3b. the reference as guided mode's position/velocity/acceleration target, NEU cm
+        R_d = sp.quat_to_rot(ref.quat)
+        a_ref = sp.matvec(R_d, ref.nu_dot[:3] + sp.cross(ref.nu[3:], ref.nu[:3]))   # d/dt (R_d v_d) [m/s²] NED
         v_ned = _ned_velocity(x)
         climb = -v_ned[2] * 100.0
         dts = jnp.where(dt > 0, dt, 1.0)
         accel_up = jnp.where(first, 0.0, (climb - s["climb_prev"]) / dts)
-        thr, z_state = position.depth(p, s, -ref.p[2] * 100.0, -ref.p_dot[2] * 100.0, -x.p[2] * 100.0, climb,
-                                      accel_up, dt, lim["throttle_lower"], lim["throttle_upper"], first, smooth)
-        # 3c. horizontal (update_xy_controller, translate_pos_control_rp)
+        # 3c. depth (input_pos_vel_accel_z, update_z_controller)
+        thr, z_state = position.depth(p, s, -ref.p[2] * 100.0, -ref.p_dot[2] * 100.0, -a_ref[2] * 100.0,
+                                      -x.p[2] * 100.0, climb, accel_up, dt, lim["throttle_lower"],
+                                      lim["throttle_upper"], first, smooth)
+        # 3d. horizontal (input_pos_vel_accel_xy, update_xy_controller, translate_pos_control_rp)
         yaw = sp.quat_to_euler(x.quat)[2]
-        fwd, lat, xy_state = position.horizontal(p, s, ref.p[:2] * 100.0, ref.p_dot[:2] * 100.0, x.p[:2] * 100.0,
-                                                 v_ned[:2] * 100.0, yaw, dt, first, smooth)
+        fwd, lat, xy_state = position.horizontal(p, s, ref.p[:2] * 100.0, ref.p_dot[:2] * 100.0, a_ref[:2] * 100.0,
+                                                 x.p[:2] * 100.0, v_ned[:2] * 100.0, yaw, dt, first, smooth)
         new = {
             "q_t": q_t, "w_t": w_t, "w_body": w_body, "rate": rate, **z_state, **xy_state,
             "throttle_in": thr, "throttle_f": thr_f, "forward": fwd, "lateral": lat,
@@ -137,4 +143,4 @@ def make(facts: Facts = None, smooth: bool = False) -> Controller:
 make.spec = SPEC            # the gains table a registry reader can see without plant facts
 make.name = NAME
 
-__all__ = ["make", "SPEC", "PARAMS", "params", "control", "ac_pid", "attitude", "position", "mixer", "t200"]
+__all__ = ["make", "SPEC", "PARAMS", "params", "control", "ac_pid", "attitude", "position", "shaping", "mixer", "t200"]

@@ -6,9 +6,10 @@ BlueROV2 owner sees on a fresh ArduSub 4.5: the library default unless Sub overr
 in this order of precedence (as the firmware applies them):
 
     1. ArduSub/Parameters.cpp `defaults_table` (AP_Param::set_defaults_from_table): ATC_ACCEL_Y_MAX
-       110000, ATC_RATE_Y_MAX 180, MOT_PWM_MIN 1100, MOT_PWM_MAX 1900, PILOT_SPEED_UP 100,
-       PSC_VELXY_P 6; and `AP_Param::set_by_name("MOT_THST_HOVER", 0.5)` (forced, "ROVs are
-       neutral buoyancy": the controller's hover throttle is the constant HOVER below);
+       110000, ATC_RATE_Y_MAX 180, MOT_PWM_MIN 1100, MOT_PWM_MAX 1900, PSC_JERK_Z 50, WPNAV_SPEED
+       100, PSC_VELXY_P 6 (and PILOT_SPEED_UP 100, which the guided mode modelled here does not
+       read); and `AP_Param::set_by_name("MOT_THST_HOVER", 0.5)` (forced, "ROVs are neutral
+       buoyancy": the controller's hover throttle is the constant HOVER below);
     2. libraries/AC_AttitudeControl/AC_AttitudeControl_Sub.{h,cpp}: AC_ATC_SUB_ANGLE_P 6 on all
        three axes, AC_ATC_SUB_ACCEL_Y_MAX 110000, the rate PIDs (RP: P 0.135, I 0.09, D 0.0036,
        IMAX 0.444, FLTT = FLTD 30 Hz, FLTE 0; YAW: P 0.18, I 0.018, D 0, IMAX 0.222, FLTT = FLTD
@@ -19,8 +20,12 @@ in this order of precedence (as the firmware applies them):
        VEL_XY P 1 (-> 6 by 1.), I 0.5, D 0, IMAX 1000, FLTE = FLTD 5;
     4. libraries/AC_AttitudeControl/AC_AttitudeControl.cpp: ATC_INPUT_TC 0.15, ATC_RATE_FF_ENAB 1,
        ATC_ACCEL_R/P_MAX 110000, ATC_RATE_R/P_MAX 0 (off);
-    5. ArduSub/config.h: PILOT_SPEED 200, PILOT_ACCEL_Z 100, PILOT_SPEED_DN 0 (= PILOT_SPEED_UP);
-       ANGLE_MAX 3000 (DEFAULT_ANGLE_MAX, ArduSub/Parameters.cpp `ANGLE_MAX`, range 1000 8000).
+    5. ANGLE_MAX 3000 (DEFAULT_ANGLE_MAX, ArduSub/Parameters.cpp `ANGLE_MAX`, range 1000 8000);
+    6. the limits of ArduSub's guided mode (ArduSub/mode_guided.cpp, guided_posvelaccel_control_start:
+       the position controller's speed, acceleration and correction limits are AC_WPNav's):
+       WPNAV_SPEED 100 (by 1.), WPNAV_SPEED_UP 250, WPNAV_SPEED_DN 150, WPNAV_ACCEL 250,
+       WPNAV_ACCEL_Z 100 (libraries/AC_WPNav/AC_WPNav.{h,cpp}); PSC_JERK_XY 5 (AC_PosControl.h
+       POSCONTROL_JERK_XY), PSC_JERK_Z 50 (by 1.).
 
 `range` is the `@Range` the source declares (Sub's `@Range{Sub}` where given). Some Sub
 defaults lie outside them (FLTE 0 below 1..100, ATC_ACCEL_Y_MAX 110000 above 0..72000,
@@ -77,6 +82,7 @@ _ATC = "AC_AttitudeControl.cpp"
 _SUB = "AC_AttitudeControl_Sub.h"
 _PSC = "AC_PosControl.cpp (APM_BUILD_ArduSub)"
 _TAB = "ArduSub/Parameters.cpp defaults_table"
+_WPN = "AC_WPNav.cpp/.h defaults"
 
 
 def _rate(axis, p, i, d, imax, filt, p_hi, i_hi, label):
@@ -137,13 +143,18 @@ PARAMS = (
     Param("PSC_VELXY_FF", 0.0, (0.0, 6.0), "", False, "horizontal velocity feed-forward", _PSC),
     Param("PSC_VELXY_FLTE", 5.0, (0.0, 100.0), "Hz", False, "horizontal velocity error filter", _PSC),
     Param("PSC_VELXY_FLTD", 5.0, (0.0, 100.0), "Hz", False, "horizontal velocity derivative filter", _PSC),
-    Param("PILOT_SPEED", 200.0, (10.0, 500.0), "cm/s", False, "horizontal speed limit of the position loop",
-          "ArduSub/config.h PILOT_SPEED_DEFAULT"),
-    Param("PILOT_SPEED_UP", 100.0, (50.0, 500.0), "cm/s", False, "ascent speed limit of the depth loop", _TAB),
-    Param("PILOT_SPEED_DN", 0.0, (20.0, 500.0), "cm/s", False, "descent speed limit (0: PILOT_SPEED_UP)",
-          "ArduSub/Parameters.cpp"),
-    Param("PILOT_ACCEL_Z", 100.0, (50.0, 500.0), "cm/s/s", False,
-          "acceleration limit of the depth and horizontal position sqrt controllers", "ArduSub/config.h"),
+    Param("PSC_JERK_XY", 5.0, (1.0, 20.0), "m/s/s/s", False, "jerk limit of the horizontal target shaping", _PSC),
+    Param("PSC_JERK_Z", 50.0, (5.0, 50.0), "m/s/s/s", False, "jerk limit of the vertical target shaping", _TAB),
+    Param("WPNAV_SPEED", 100.0, (10.0, 2000.0), "cm/s", False, "horizontal speed limit of the shaped target",
+          _TAB),
+    Param("WPNAV_SPEED_UP", 250.0, (10.0, 1000.0), "cm/s", False, "ascent speed limit of the shaped target",
+          _WPN),
+    Param("WPNAV_SPEED_DN", 150.0, (10.0, 500.0), "cm/s", False, "descent speed limit of the shaped target",
+          _WPN),
+    Param("WPNAV_ACCEL", 250.0, (50.0, 500.0), "cm/s/s", False,
+          "horizontal acceleration limit (target shaping and the position sqrt controller)", _WPN),
+    Param("WPNAV_ACCEL_Z", 100.0, (50.0, 500.0), "cm/s/s", False,
+          "vertical acceleration limit (target shaping and the depth sqrt controller)", _WPN),
     Param("MOT_PWM_MIN", 1100.0, (0.0, 2000.0), "PWM", False, "lowest ESC pulse", _TAB),
     Param("MOT_PWM_MAX", 1900.0, (0.0, 2200.0), "PWM", False, "highest ESC pulse", _TAB),
 )
