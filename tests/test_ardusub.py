@@ -427,3 +427,15 @@ def test_depth_loop_with_and_without_integrator():
     assert abs(with_i[-1] - 2.0) < 0.01                          # integrator: no offset
     assert without_i[-1] - 2.0 > 0.02                            # no integrator: sits low (heavy)
     assert np.max(with_i) < 2.3                                  # settles without a large overshoot
+
+
+def test_smooth_variant_is_close_to_the_exact_one():
+    """make(facts, smooth=True) replaces the last clamps by smooth ones: on the first period of the
+    depth step its throttle is within 1e-3 of the exact 0.493746875 (the clamps it softens are
+    the shaping's acceleration limit and the sqrt controllers' |e|/dt bound)."""
+    from sweeps.config.controllers import facts_of
+    c = ardusub.make(facts_of(u.load_preset("bluerov2_heavy_alpha5"), 0.0025), smooth=True)
+    g = c.spec.defaults(4)
+    m, r = _meas(), _ref([0.0, 0.0, 2.0])
+    _, s = c.step(g, c.init(g, None, m, r), None, m, r, 0.0025)
+    assert abs(float(s["throttle_in"]) - 0.493746875) < 1e-3

@@ -36,7 +36,7 @@ def clamp(x, lo, hi, smooth=False):
     return smooth_clip(x, lo, hi) if smooth else jnp.clip(x, lo, hi)
 
 
-def _safe_sqrt(x):
+def safe_sqrt(x):
     """safe_sqrt (AP_Math.cpp): sqrt(max(x, 0)); the gradient at x <= 0 is 0, not inf."""
     pos = x > 0
     return jnp.where(pos, jnp.sqrt(jnp.where(pos, x, 1.0)), 0.0)
@@ -75,8 +75,8 @@ def sqrt_controller(error, p, second_ord_lim, dt, smooth=False):
     lim = jnp.where(has_lim, second_ord_lim, 1.0)
     p_s = jnp.where(has_p, p, 1.0)
     linear_dist = lim / (p_s * p_s)                                  # l = lim / p²
-    pure_sqrt = sgn * _safe_sqrt(2.0 * lim * mag)                    # sqrt(2 lim |e|)
-    hyb_sqrt = sgn * _safe_sqrt(2.0 * lim * (mag - 0.5 * linear_dist))   # sqrt(2 lim (|e| − l/2))
+    pure_sqrt = sgn * safe_sqrt(2.0 * lim * mag)                    # sqrt(2 lim |e|)
+    hyb_sqrt = sgn * safe_sqrt(2.0 * lim * (mag - 0.5 * linear_dist))   # sqrt(2 lim (|e| − l/2))
     hybrid = jnp.where(mag > linear_dist, hyb_sqrt, e * p)
     rate = jnp.where(has_lim, jnp.where(has_p, hybrid, pure_sqrt), e * p)
     bound = mag / jnp.where(dt > 0, dt, 1.0)                         # |e| / dt
@@ -166,7 +166,7 @@ def limit_accel_xy(vel, accel, accel_max):
     a_dir = jnp.sum(u * accel)                                        # along-track
     a_cross = accel - u * a_dir                                       # cross-track
     a_cross_l, cross_over = limit_length(a_cross, accel_max)
-    room = _safe_sqrt(accel_max * accel_max - jnp.sum(a_cross_l * a_cross_l))
+    room = safe_sqrt(accel_max * accel_max - jnp.sum(a_cross_l * a_cross_l))
     a_dir_l = jnp.where(cross_over, 0.0, jnp.clip(a_dir, -room, room))
     along = a_cross_l + u * a_dir_l
     plain, _ = limit_length(accel, accel_max)
@@ -175,5 +175,5 @@ def limit_accel_xy(vel, accel, accel_max):
 
 
 __all__ = ["sqrt_controller", "inv_sqrt_controller", "input_shaping_ang_vel", "input_shaping_angle",
-           "lowpass_alpha", "limit_length", "limit_accel_xy", "sqrt_controller_vec", "wrap_pi", "clamp",
+           "lowpass_alpha", "safe_sqrt", "limit_length", "limit_accel_xy", "sqrt_controller_vec", "wrap_pi", "clamp",
            "smooth_clip", "norm"]

@@ -24,7 +24,7 @@ import math
 
 import jax.numpy as jnp
 
-from .control import _safe_sqrt, limit_length, sqrt_controller, sqrt_controller_vec
+from .control import safe_sqrt, limit_length, sqrt_controller, sqrt_controller_vec
 
 CORNER_ACCELERATION_RATIO = 1.0 / math.sqrt(2.0)
 
@@ -91,7 +91,7 @@ def shape_vel_accel_xy(vel_in, accel_in, vel, accel, accel_max, jerk_max, dt, li
     a_cross = a_t - u * a_dir
     simple, _ = limit_length(a_t, accel_max)
     cross_l, _ = limit_length(a_cross, CORNER_ACCELERATION_RATIO * accel_max)
-    room = _safe_sqrt(accel_max * accel_max - jnp.sum(cross_l * cross_l))
+    room = safe_sqrt(accel_max * accel_max - jnp.sum(cross_l * cross_l))
     cornered = cross_l + u * jnp.clip(a_dir, -room, room)
     use_simple = ~moving | (a_dir * a_dir <= jnp.sum(a_cross * a_cross))
     a_t = jnp.where(use_simple, simple, cornered) + accel_in
