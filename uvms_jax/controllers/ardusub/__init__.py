@@ -31,8 +31,10 @@ The loop rate is the mission's control period (`--control-dt`; ArduSub runs at 4
 `--control-dt 0.0025`); the plant sub-steps under it. Every gain is an ArduSub parameter in its
 own units (`params.PARAMS`: names, Sub defaults, declared ranges, the 4.7 renames). The carry
 holds the target attitude and rates, the shaped position targets, every PID's filters and
-integrator, the throttle filter, the last mixer's limit flags and outputs, and the previous
-vertical velocity.
+integrator, the throttle filter, the position loops' outputs for the next mix, the
+acceleration limit vector, and the previous vertical velocity. The mixer's throttle limit
+flags feed the depth loop's anti-windup in the same period (ArduSub mixes before it runs the
+flight mode).
 
 `smooth=True` (a factory option) replaces the square-root controllers' last clamp and the PID
 integrator clamps by smooth ones for gradient tuning; the default is exact. Both are free of
@@ -88,7 +90,6 @@ def make(facts: Facts = None, smooth: bool = False) -> Controller:
             **position.init(-x.p[2] * 100.0, climb, x.p[:2] * 100.0, v_ned[:2] * 100.0),
             "throttle_in": jnp.asarray(HOVER, dt_), "throttle_f": jnp.asarray(HOVER, dt_),
             "forward": z, "lateral": z,
-            "thr_lower": jnp.asarray(False), "thr_upper": jnp.asarray(False),
             "climb_prev": climb, "first": jnp.asarray(True),
         }
 
@@ -132,7 +133,6 @@ def make(facts: Facts = None, smooth: bool = False) -> Controller:
         new = {
             "q_t": q_t, "w_t": w_t, "w_body": w_body, "rate": rate, **z_state, **xy_state,
             "throttle_in": thr, "throttle_f": thr_f, "forward": fwd, "lateral": lat,
-            "thr_lower": lim["throttle_lower"], "thr_upper": lim["throttle_upper"],
             "climb_prev": climb, "first": jnp.asarray(False),
         }
         return tau, new
