@@ -80,7 +80,8 @@ SWEEP_UNITS = {"diverged": "count of seeds", "settled": "count of seeds", "theta
 TUNE_UNITS = {"step": "index", "start": "index (0: the starting gains)", "loss": "1 (tracking + penalty)",
               "tracking": "1 (Σ_i w_i J_i / J_i at the starting gains, smooth J, mean over seeds)",
               "penalty": "1 (stability hinge)", "diverged": "count of tuning seeds", "grad_norm": "1 (log-gain space)",
-              "skipped": "true/false", "time_s": "s", "rollouts": "count"}
+              "skipped": "true/false", "time_s": "s", "rollouts": "count",
+              "step_taken": "1 (multiple of the optimiser's update the line search took; 0: stayed)"}
 
 
 def write_units(out: Path, files: dict, overrides=None) -> None:

@@ -30,15 +30,17 @@ def run(capsys, *argv):
 # --- the gain spec ------------------------------------------------------------------
 
 def test_builtins_are_registry_entries_with_specs_of_their_gains():
-    """Every built-in comes through the one registry with a spec that names exactly its Gains'
-    fields and whose defaults are the paper's values."""
+    """Every built-in comes through the one registry (the paper's four, the joint PID and the
+    ArduSub factory) with a spec that names exactly its Gains' fields; the paper's defaults
+    are the paper's values."""
     import dataclasses
     from uvms_jax import controllers as C
-    assert set(C.REGISTRY) == set(C.NAMES) | {"joints"}
+    assert set(C.REGISTRY) == set(C.NAMES) | {"joints", "ardusub"}
     for name, ctrl in C.REGISTRY.items():
         ctrl.spec.check(6)
         assert ctrl.spec.names == tuple(f.name for f in dataclasses.fields(ctrl.spec.cls))
-        assert C.instantiate(ctrl, C.Facts(n_joints=6)) is ctrl
+        made = C.instantiate(ctrl, C.Facts(n_joints=6))           # ardusub: a factory that carries its spec
+        assert (made is ctrl) if isinstance(ctrl, C.Controller) else (made.spec is ctrl.spec)
     g = C.REGISTRY["proposed"].spec.defaults(6)
     np.testing.assert_array_equal(g.K_w, [1e4, 1e4, 1e4, 5e3, 5e3, 5e3])
     assert g.beta.shape == () and float(g.beta) == 0.0

@@ -374,6 +374,25 @@ def test_cli_tune_writes_readable_outputs(capsys, tmp_path):
     assert rc == 0, err
 
 
+def test_line_search_moves_only_where_the_loss_falls(cli_problem):
+    """gradient.run with `--line-search` on the CLI tests' problem (its step program, and the
+    population program of the CLI's baselines: 4 candidates, so nothing new compiles): each
+    record's loss is below the previous one's wherever the search moved, equal where it stayed."""
+    from sweeps.engine import tuning_programs
+    from tuning.linesearch import LineSearch
+    tun, opt, step, _, m0, _ = cli_problem
+    m = build(U.load_model_file(MODEL), "S2", "proposed", None, 0.2, jnp.float64)
+    search = LineSearch(tuning_programs.batch_loss([m], tun), dtype=jnp.float64)
+    recs = list(gradient.run(tun, opt, step, tun.space.theta0, tun.data(), tun.objective.weights, np.ones(1), m0,
+                             steps=6, patience=100, dtype=jnp.float64, line_search=search))
+    assert len(recs) == 6 and any(r["alpha"] > 0 for r in recs)
+    for a, b in zip(recs, recs[1:]):
+        if a["alpha"] > 0:
+            assert b["loss"] < a["loss"]
+        else:
+            assert b["loss"] == pytest.approx(a["loss"], rel=1e-12)
+
+
 def test_cli_multistart(capsys, tmp_path):
     """--starts 3: starts.csv has every start's row per step, history.csv the lowest of them,
     gains.toml the best start's best gains, and the rollouts count every start."""

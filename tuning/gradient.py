@@ -154,7 +154,7 @@ def load_state(path, opt_state_like):
 
 def run(tuning: Tuning, opt, step_fn, theta0, data, weights, l_ref, m0, *, steps: int, patience: int = 15,
         rel_tol: float = 1e-4, time_limit: float | None = None, state_path=None, resume: bool = False,
-        dtype=None):
+        dtype=None, line_search=None):
     """Run up to `steps` optimiser steps; yield one record per step:
 
         {"step", "loss", "tracking", "penalty", "J" (n_problems, 8), "diverged", "margins" (4,),
@@ -171,7 +171,10 @@ def run(tuning: Tuning, opt, step_fn, theta0, data, weights, l_ref, m0, *, steps
     "time_limit". With `state_path` the state is saved after every step, once its record has
     been consumed (so a record written by the caller is never lost or repeated on resume: a
     kill between the two leaves one record more than the state's step, and the caller keeps
-    the state's count); `resume` continues from it."""
+    the state's count); `resume` continues from it. `line_search` (a `linesearch.LineSearch`,
+    single start only): each finite update is searched along (records gain "alpha", the
+    multiple of the update taken, 0 where the loss rose at every point and θ stayed); its scale
+    restarts at 1 on resume."""
     dtype = dtype or jnp.zeros(()).dtype
     theta = jnp.asarray(theta0, dtype)
     starts = theta.shape[0] if theta.ndim == 2 else None
@@ -210,6 +213,14 @@ def run(tuning: Tuning, opt, step_fn, theta0, data, weights, l_ref, m0, *, steps
                "margins": np.asarray(aux["margins"], np.float64), "grad_norm": _value(gnorm),
                "skipped": _value(~finite), "time_s": dt, "theta": th_np,
                "best_loss": _value(best_loss), "best_theta": best_theta, "stop": stop}
+        if line_search is not None:
+            if starts is not None:
+                raise TuningError("the line search takes a single start")
+            alpha = 0.0
+            if bool(finite):
+                proposed, info = line_search(theta, new_theta, float(L), data, w, l_ref, m0)
+                new_theta, alpha = jnp.asarray(proposed, dtype), info["alpha"]
+            rec["alpha"] = alpha
         next_theta = _advance(theta, new_theta, ok_theta, finite)
         ok_theta = jnp.where(_lanes(finite), theta, ok_theta)          # θ_k's step was finite
         theta, opt_state = next_theta, new_state

@@ -154,6 +154,10 @@ def _gradient_flags(t):
 
 
 def _multistart_flags(t):
+    t.add_argument("--line-search", action="store_const", const=True, default=None,
+                   help="search along each update: the loss at 0.5, 1, 2 and 4 times it (times an adaptive "
+                        "scale) in one batched forward call, and move to the best point only if it lowers "
+                        "the loss (never a step into a chattering region); one start only (default: off)")
     t.add_argument("--starts", type=int, default=None, metavar="K",
                    help="multi-start descent: K starting points descended in parallel in one program "
                         "(the starting gains and K-1 log-normal perturbations of them, --start-spread); "
@@ -283,7 +287,7 @@ def _run(args, cfg, store) -> int:
     starts = space.starts(cfg["starts"], cfg["start_spread"], cfg["seed"]) if cfg["starts"] > 1 else theta0
     history, stopped, loop_s = _loop(store, cfg, missions, tuning, opt, data, starts, l_ref, m0, dtype, say,
                                      manifest)
-    per_eval = baselines.rollouts_per_eval(tuning) * cfg["starts"]           # rollouts per step
+    per_eval = _rollouts_per_step(cfg, tuning)                                 # rollouts per step
     state_path = out / "checkpoint.npz"
     best_theta = _best_from(state_path) if state_path.exists() else theta0     # best loss seen, not the last
     tuned = space.gains(jnp.asarray(best_theta, dtype))
@@ -321,7 +325,8 @@ def _loop(store, cfg, missions, tuning, opt, data, theta0, l_ref, m0, dtype, say
     store.write_manifest(manifest)
     space, K = tuning.space, cfg["starts"]
     header = (["step", "loss", "tracking", "penalty"] + J_NAMES + MARGINS
-              + ["diverged", "grad_norm", "skipped", "time_s", "rollouts"] + param_columns(space.labels()))
+              + ["diverged", "grad_norm", "skipped", "time_s", "rollouts"] + ["step_taken"] * bool(cfg["line_search"])
+              + param_columns(space.labels()))
     tables = {"history.csv": header}
     if K > 1:
         tables["starts.csv"] = STARTS_HEADER + param_columns(space.labels())
@@ -331,13 +336,17 @@ def _loop(store, cfg, missions, tuning, opt, data, theta0, l_ref, m0, dtype, say
         store.table(name, cols, keep=_state_step(state_path) * (1 if name == "history.csv" else K) if resume else 0)
     write_units(store.path, tables, TUNE_UNITS)
     history = _read_history(store.path / "history.csv")
-    per_step = baselines.rollouts_per_eval(tuning) * K
+    per_step = _rollouts_per_step(cfg, tuning)
     step_fn = programs.step(missions, tuning, opt, programs.opt_settings(cfg), cfg["mode"], cfg["checkpoint"],
                             multi=K > 1)
     reason, t_loop, eta = None, time.perf_counter(), Eta(cfg["steps"] - len(history), cfg["time_limit"])
+    search = None
+    if cfg["line_search"]:
+        from tuning.linesearch import LineSearch
+        search = LineSearch(programs.batch_loss(missions, tuning), dtype=dtype)
     records = gradient.run(tuning, opt, step_fn, theta0, data, cfg["weights"], l_ref, m0, steps=cfg["steps"],
                            patience=cfg["patience"], time_limit=cfg["time_limit"], state_path=state_path,
-                           resume=resume, dtype=dtype)
+                           resume=resume, dtype=dtype, line_search=search)
     first = f"step {len(history)}: tracing and compiling the tuning gradient and taking the step"
     note = f"{cfg['mode']} mode, {cfg['seeds']} seeds x {len(tuning.problems)} scenario(s); {cache_hint()}"
     for rec in Progress(say).first(records, first, note):
@@ -346,7 +355,8 @@ def _loop(store, cfg, missions, tuning, opt, data, theta0, l_ref, m0, dtype, say
         J = best["J"].mean(0) if len(tuning.problems) == 1 else best["J"].sum(0)
         row = ([rec["step"], best["loss"], best["tracking"], best["penalty"]] + list(J) + list(best["margins"])
                + [int(np.sum(best["diverged"])), best["grad_norm"], best["skipped"], rec["time_s"],
-                  (rec["step"] + 1) * per_step] + _param_values(space, best["theta"]))
+                  (rec["step"] + 1) * per_step] + ([rec["alpha"]] if "alpha" in rec else [])
+               + _param_values(space, best["theta"]))
         if K > 1:
             store.append("starts.csv", [[rec["step"], k, r["loss"], r["tracking"], r["penalty"],
                                          int(np.sum(r["diverged"])), r["grad_norm"], r["skipped"]]
@@ -356,6 +366,7 @@ def _loop(store, cfg, missions, tuning, opt, data, theta0, l_ref, m0, dtype, say
         reason = rec["stop"]
         say(f"  step {rec['step']:4d}  loss {best['loss']:.5g}  penalty {best['penalty']:.3g}  "
             f"|g| {best['grad_norm']:.3g}  {rec['time_s']:.2f} s{'  (skipped: non-finite)' if best['skipped'] else ''}"
+            + (f"  step x{rec['alpha']:g}" if "alpha" in rec else "")
             + (f"  (best of {K} starts)" if K > 1 else "") + f"  {eta.tick()}".rstrip())
     stopped = {"reason": reason, "message": STOPS[reason] + f" after {len(history)} steps"}
     say(f"  stopped: {stopped['message']}")
@@ -389,6 +400,13 @@ def _best_from(state_path):
     with np.load(state_path) as z:
         theta, loss = np.asarray(z["best_theta"]), np.asarray(z["best_loss"])
     return theta if theta.ndim == 1 else theta[int(np.argmin(np.nan_to_num(loss, nan=np.inf)))]
+
+
+def _rollouts_per_step(cfg, tuning) -> int:
+    """Rollouts one step costs: seeds x problems per start, and the line search's points."""
+    from tuning import baselines
+    from tuning.linesearch import ALPHAS
+    return baselines.rollouts_per_eval(tuning) * (cfg["starts"] + (len(ALPHAS) if cfg["line_search"] else 0))
 
 
 def _export_params(cfg, space, tuned, history, say):

@@ -23,7 +23,7 @@ DEFAULTS = {
     "budget_factor": 5.0, "population": 16, "pareto": 0, "uncertainty": None, "current_model": "fossen",
     "control_dt": None, "substeps": None, "delay": None, "sensors": None, "starts": 1, "start_spread": 0.5,
     "adjoint_clip": None, "mission": None, "params": None, "export_params": None, "params_format": "mp",
-    "firmware": "4.5",
+    "firmware": "4.5", "line_search": False,
 }
 
 
@@ -85,6 +85,10 @@ def resolve(args) -> dict:
             raise UsageError(f"--baselines: unknown method {b!r} (choose from {', '.join(METHODS)})")
     cfg["gain_options"] = gain_options(gain_opts, args.config)
     _check_params(cfg)
+    if not isinstance(cfg["line_search"], bool):
+        raise UsageError(f"[tune].line_search must be true or false, got {cfg['line_search']!r}")
+    if cfg["line_search"] and (cfg["starts"] > 1 or cfg["pareto"]):
+        raise UsageError("--line-search takes one start and no --pareto (drop --starts / --pareto)")
     return cfg
 
 
