@@ -311,9 +311,15 @@ def test_montecarlo_runs_a_users_controller_beside_a_builtin(capsys, tmp_path):
     bad reference exit 2."""
     import csv
     out = tmp_path / "mc"
+    gains = tmp_path / "gains.toml"                  # the user's table beside a built-in's, in one file
+    gains.write_text("[cascade_pid]\nK_vel = 3.0\n[pid]\nK1 = 100.0\n")
     rc, _, err = run(capsys, "montecarlo", "--controllers", f"pid,{CASCADE_REF}", "--model", MODEL,
-                     "--scenario", "S1", "--samples", "2", "--duration", "0.05", "--out", out, "--quiet")
+                     "--scenario", "S1", "--samples", "2", "--duration", "0.05", "--gains", gains, "--out", out,
+                     "--quiet")
     assert rc == 0, err
+    job = json.loads((out / "manifest.json").read_text())["job"]
+    assert job["missions"]["cascade_pid"]["gains"]["cascade_pid"]["K_vel"] == [3.0] * 6
+    assert job["missions"]["pid"]["gains"]["pid"]["K1"] == [100.0] * 6
     rows = list(csv.DictReader(open(out / "samples.csv")))
     assert [r["controller"] for r in rows] == ["pid", "pid", "cascade_pid", "cascade_pid"]
     assert rows[0]["mass_scale"] == rows[2]["mass_scale"] and rows[1]["mass_scale"] == rows[3]["mass_scale"]

@@ -147,8 +147,10 @@ def run(args) -> int:
         scn = scenario_of(args, dtype)                          # --scenario's name or --mission's Scenario
         if args.params is not None and "ardusub" not in study.controllers:
             raise UsageError(f"--params {args.params} seeds the ardusub controller: add it to --controllers")
+        from ..config.controllers import spec_of
+        tables = {c: spec_of(ref, base.n_joints) for c, ref in study.refs.items()}   # the users' gains tables
         sets = [{c: build(base, scn, study.refs.get(c, c), f, args.duration, dtype, args.current_model,
-                          params=args.params if c == "ardusub" else None, **study.plant)
+                          params=args.params if c == "ardusub" else None, gain_tables=tables, **study.plant)
                  for c in CONTROLLERS + tuple(study.refs)} for f in study.gain_files]
         for c in study.refs:
             if sets[0][c].vehicle.kind != "vehicle":

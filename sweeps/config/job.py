@@ -91,7 +91,8 @@ def _sensors_of(sensors, n_joints, dtype, dt):
 
 
 def build(model, scenario: str, controller: str, gains_file=None, duration=None, dtype=None,
-          current_model=None, control_dt=None, substeps=None, delay=None, sensors=None, params=None) -> Mission:
+          current_model=None, control_dt=None, substeps=None, delay=None, sensors=None, params=None,
+          gain_tables=None) -> Mission:
     """A Mission from names (UsageError on unknown names or bad gains); controller: a
     --controller reference (a built-in name, FILE.py:ATTR, module:ATTR or an entry point:
     `config.controllers`) or a resolved `Entry`; current_model
@@ -99,7 +100,9 @@ def build(model, scenario: str, controller: str, gains_file=None, duration=None,
     substeps, delay [control periods] (`plant_settings`; None: the scenario's 0.01 s, 1, 0);
     sensors: a sensors TOML path (docs/formats.md#sensors) or a `uvms_jax.sensors.Sensors`
     (None: ideal sensors); params: an ArduPilot parameter file (--params, docs/formats.md#params)
-    whose values seed the ardusub controller's gains (the gains file then sets the joints only)."""
+    whose values seed the ardusub controller's gains (the gains file then sets the joints only);
+    gain_tables {table: GainSpec}: the tables of other controllers that the gains file may hold
+    (the users' controllers of a command that runs several)."""
     import jax.numpy as jnp
     import uvms_jax as u
     from uvms_jax import ik, scenarios
@@ -131,7 +134,7 @@ def build(model, scenario: str, controller: str, gains_file=None, duration=None,
     joints = REGISTRY["joints"]
     vehicle_gains, joint_gains = vehicle.spec.defaults(n, dtype), joints.spec.defaults(n, dtype)
     if gains_file:
-        tables = read_gains_file(gains_file, n, {entry.name: vehicle.spec})
+        tables = read_gains_file(gains_file, n, {**(gain_tables or {}), entry.name: vehicle.spec})
         if params is not None and entry.name in tables:
             raise UsageError(f"--params {params} and the [{entry.name}] table of --gains {gains_file} both set the "
                              "controller's gains: give them in one of the two")
