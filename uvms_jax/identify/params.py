@@ -20,8 +20,13 @@ Names (axes u v w p q r = body X Y Z K M N, FRD; joints and thrusters 1-based):
     payload                    a point mass at the tool frame [kg]
     current.x@EXP (.y, .z)     constant water current of experiment EXP, NED [m/s]
 
-Transform: x = offset + exp(u) for a positive quantity whose prior is > 0 (log scale), else
-x = u (linear) with box bounds that the solver projects on.
+Transform: by default x = u (linear) with box bounds that the solver projects on (damping,
+gains, time constants, friction, payload >= 0; the lumped inertia M_RB + M_A > 0; W − B <= W).
+With log_scale=True a positive quantity whose prior is > 0 is fitted on a log scale,
+x = offset + exp(u) (the lumped inertia: offset = −M_RB[i, i]). Linear is the default because
+it converged better: on the 2-link test model (8 parameters, noise-free, 10 s) Levenberg–
+Marquardt reached the truth to 1e-13 in 13 iterations in x, and stalled in u = log x, where a
+damping coefficient that an early step pushes towards 0 loses its gradient (dx/du = x).
 """
 
 from __future__ import annotations
@@ -62,7 +67,7 @@ class Spec:
 
     def u_bounds(self):
         """Bounds (P,), (P,) on u (the log ones unbounded)."""
-        return (np.where(self.log, -np.inf, self.lower), np.where(self.log, np.inf, self.upper))
+        return (jnp.where(self.log, -jnp.inf, self.lower), jnp.where(self.log, jnp.inf, self.upper))
 
 
 def _split(name: str):
@@ -135,8 +140,9 @@ def prior_value(model: Model, name: str) -> float:
                      f"cob.z, thrust_gain, time_constant, friction.1, friction_coulomb.1, payload, current.x@EXP)")
 
 
-def spec(model: Model, names, experiments=()) -> Spec:
-    """The Spec of `names` on `model`; a current name must name one of `experiments`."""
+def spec(model: Model, names, experiments=(), log_scale=False) -> Spec:
+    """The Spec of `names` on `model`; a current name must name one of `experiments`;
+    log_scale: fit the positive parameters on a log scale (module notes)."""
     names = tuple(names)
     if len(set(names)) != len(names):
         raise ValueError(f"parameters named twice: {sorted({n for n in names if names.count(n) > 1})}")
@@ -150,12 +156,12 @@ def spec(model: Model, names, experiments=()) -> Spec:
         kind, sub, exp = _split(name)
         if exp is not None and exp not in experiments:
             raise ValueError(f"parameter {name!r}: no experiment named {exp!r} (experiments: {', '.join(experiments)})")
-        if kind == "added_mass":                       # log of the lumped inertia M_RB + M_A > 0
+        if kind == "added_mass":                       # the lumped inertia M_RB + M_A > 0
             i = AXES.index(sub)
-            log[k], off[k], lo[k] = True, -diag_rb[i], -diag_rb[i]
+            log[k], off[k], lo[k] = log_scale, -diag_rb[i], -diag_rb[i]
         elif kind in _LOG_IF_POSITIVE or kind == "payload":
             lo[k] = 0.0
-            log[k] = prior[k] > 0 and kind != "payload"
+            log[k] = log_scale and prior[k] > 0 and kind != "payload"
         elif kind == "buoyancy":                       # volume >= 0:  W - B <= W
             hi[k] = weight
     return Spec(names, prior, lo, hi, log, off)

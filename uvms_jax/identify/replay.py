@@ -12,6 +12,7 @@ The arm either
   * "angles": follows the logged joint angles as prescribed motion (position-controlled servos):
     q(t), q̇(t), q̈(t) from a cubic spline (smoothing spline when the angles are noisy) of the
     samples, and the vehicle's acceleration from the partitioned dynamics
+    (`prescribed.vehicle_acceleration`)
 
         M_vv(q) ν̇ = τ_v − M_vq(q) q̈ − h_v(q, ζ)          (rows 1..6 of M ζ̇ + h = τ)
 
@@ -28,9 +29,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import actuators, spatial as sp
-from ..dynamics import inverse_dynamics, mass_matrix
 from ..integrators import state_derivative
 from ..types import Current, Model, State, _pytree
+from .prescribed import vehicle_acceleration
 
 ARM_MODES = ("angles", "torques")
 STAGES = (0.0, 0.5, 0.5, 1.0)          # RK4 stage times c_s
@@ -52,15 +53,6 @@ class Drive:
     qdd: jax.Array
 
 
-def prescribed_acceleration(model: Model, state: State, tau_v, qdd, current: Current | None = None):
-    """ν̇ (6,) of the vehicle while the joints follow q̈ (n,): solves the first six rows of
-    M ζ̇ + h = τ for ν̇, M_vv ν̇ = τ_v − M_vq q̈ − h_v (state.q, state.qd the prescribed q, q̇)."""
-    # inverse dynamics at ζ̇ = [0; q̈] gives rows M_vq q̈ + h_v
-    rhs = tau_v - inverse_dynamics(model, state, jnp.concatenate([jnp.zeros_like(state.nu), qdd]), current)[:6]
-    M_vv = mass_matrix(model, state)[:6, :6]
-    return sp.solve_spd(M_vv, rhs)
-
-
 def _kinematics(state: State):
     """(ṗ, q̇uat) = (R ν_1, ½ quat ⊗ [0, ν_2])."""
     v, w = sp.halves(state.nu)
@@ -73,40 +65,67 @@ def derivative(model: Model, state: State, tau_v, tau_q, qdd, current, arm: str)
     if arm == "torques" or model.n_joints == 0:
         return state_derivative(model, state, jnp.concatenate([tau_v, tau_q]), current)
     p_dot, quat_dot = _kinematics(state)
-    nu_dot = prescribed_acceleration(model, state, tau_v, qdd, current)
+    nu_dot = vehicle_acceleration(model, state, tau_v, qdd, current)     # M_vv ν̇ = τ_v − M_vq q̈ − h_v
     return State(p=p_dot, quat=quat_dot, nu=nu_dot, q=jnp.zeros_like(state.q), qd=jnp.zeros_like(state.qd))
 
 
 def rk4_step(model: Model, x: State, tau_v, tau_q, q, qd, qdd, h, current, arm: str) -> State:
-    """One RK4 step of size h; q, qd, qdd (3, n) the prescribed motion at t, t + h/2, t + h."""
-    acc = jax.tree_util.tree_map(jnp.zeros_like, x)
-    k = None
-    stage_index = (0, 1, 1, 2)
-    for c, b, j in zip(STAGES, WEIGHTS, stage_index):
-        xs = x if k is None else jax.tree_util.tree_map(lambda a, d: a + c * h * d, x, k)
-        if arm == "angles" and model.n_joints > 0:
-            xs = dataclasses.replace(xs, q=q[j], qd=qd[j])
-        k = derivative(model, xs, tau_v, tau_q, qdd[j], current, arm)
-        acc = jax.tree_util.tree_map(lambda a, d: a + b * d, acc, k)
+    """One RK4 step of size h; q, qd, qdd (3, n) the prescribed motion at t, t + h/2, t + h.
+    The four stages run as a `lax.scan` (one copy of the dynamics in the program):
+    k_s = f(x + c_s h k_{s−1}),  x⁺ = x + h Σ b_s k_s."""
+    prescribed = arm == "angles" and model.n_joints > 0
+    j = jnp.array([0, 1, 1, 2])                                   # stage -> prescribed sample
+    cs, bs = jnp.asarray(STAGES, x.nu.dtype), jnp.asarray(WEIGHTS, x.nu.dtype)
+
+    def stage(carry, inp):
+        acc, k_prev = carry
+        c_s, b_s, q_s, qd_s, qdd_s = inp
+        xs = jax.tree_util.tree_map(lambda a, d: a + c_s * h * d, x, k_prev)
+        if prescribed:
+            xs = dataclasses.replace(xs, q=q_s, qd=qd_s)
+        k = derivative(model, xs, tau_v, tau_q, qdd_s, current, arm)
+        return (jax.tree_util.tree_map(lambda a, d: a + b_s * d, acc, k), k), None
+    zero = jax.tree_util.tree_map(lambda a: a - a, x)
+    (acc, _), _ = jax.lax.scan(stage, (zero, zero), (cs, bs, q[j], qd[j], qdd[j]))
     out = jax.tree_util.tree_map(lambda a, d: a + h * d, x, acc)
     out = dataclasses.replace(out, quat=sp.quat_normalize(out.quat))
-    if arm == "angles" and model.n_joints > 0:
+    if prescribed:
         out = dataclasses.replace(out, q=q[2], qd=qd[2])
     return out
 
 
-def applied_force(model: Model, u, gain, h):
-    """τ_v (K, 6) of the vehicle over each step from the held inputs u (K, k) through gains
-    g (k,) and the actuators' lag (module notes); the lag starts settled, a_0 = c_0."""
+def _lag_factors(model: Model, h):
     T = model.actuators.time_constant
-    Ts = jnp.where(T > 0, T, 1.0)
+    Ts = jnp.where(T > 0, T, 1.0)                                  # no 0/0 in the unused branch
     e = jnp.where(T > 0, jnp.exp(-h / Ts), 0.0)                    # e = e^{−h/T}
     beta = jnp.where(T > 0, -(Ts / h) * jnp.expm1(-h / Ts), 0.0)    # β = (T/h)(1 − e^{−h/T})
+    return e, beta
+
+
+def lag_start(model: Model, u, gain, h, k0):
+    """The actuator state a (k,) at grid step k0 of a run whose held inputs are u (K, k): the
+    lag run from a_0 = c_0 (settled) over steps 0..k0−1 (a masked scan over all K steps, so k0
+    may be traced)."""
+    e, _ = _lag_factors(model, h)
+    c = u * gain[None, :]
+
+    def step(a, x):
+        k, c_k = x
+        return jnp.where(k < k0, actuators.lag(a, c_k, e), a), None
+    a, _ = jax.lax.scan(step, c[0], (jnp.arange(u.shape[0]), c))
+    return a
+
+
+def applied_force(model: Model, u, gain, h, a0=None):
+    """τ_v (K, 6) of the vehicle over each step from the held inputs u (K, k) through gains
+    g (k,) and the actuators' lag (module notes), from the actuator state a0 (k,) (None: settled
+    at the first command)."""
+    e, beta = _lag_factors(model, h)
     c = u * gain[None, :]
 
     def step(a, c_k):
         return actuators.lag(a, c_k, e), actuators.lag(a, c_k, beta)
-    _, a_mean = jax.lax.scan(step, c[0], c)
+    _, a_mean = jax.lax.scan(step, c[0] if a0 is None else a0, c)
     if actuators.has_thrusters(model):
         return a_mean @ model.actuators.allocation.T              # τ_v = T ā
     return a_mean
