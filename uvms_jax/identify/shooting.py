@@ -255,8 +255,9 @@ def cost(pb: Problem, z, loss="l2", k=1.345):
 
 
 def normal_equations(pb: Problem, z, loss="l2", k=1.345):
-    """(N, g, cost) at z: N = JᵀWJ (D, D), g = JᵀWr (D,), D = P + S d, W the IRLS weights of
-    the measurement residuals (identity for the continuity rows)."""
+    """(N, g, cost, r, c) at z: N = JᵀWJ (D, D), g = JᵀWr (D,), D = P + S d, W the IRLS weights
+    of the measurement residuals (identity for the continuity rows); r (S, R) and c (S, dc) the
+    measurement and continuity residuals."""
     P, d, S = pb.n_params, pb.n_local, pb.n_segments
     n = pb.model.n_joints
     u, delta = z[:P], z[P:].reshape(S, d)
@@ -288,7 +289,19 @@ def normal_equations(pb: Problem, z, loss="l2", k=1.345):
     g = jnp.zeros(D, z.dtype)
     g = g.at[idx_own].add(jnp.einsum("sri,sr->si", Jr, w * r))
     g = g.at[idx_c].add(jnp.einsum("sri,sr->si", Jc, c))
-    return N, g, jnp.sum(rho(r, loss, k)) + 0.5 * jnp.sum(c * c)
+    return N, g, jnp.sum(rho(r, loss, k)) + 0.5 * jnp.sum(c * c), r, c
+
+
+def split_residuals(pb: Problem, r):
+    """channel -> residuals (S, M, kr) of the flat per-segment residuals r (S, R) (the order of
+    `_segment_outputs`: channels sorted by name)."""
+    out, i = {}, 0
+    for ch in sorted(pb.obs):
+        w = pb.obs[ch].weight
+        n = w.shape[1] * w.shape[2]
+        out[ch] = r[:, i:i + n].reshape(w.shape)
+        i += n
+    return out
 
 
 def predictions(pb: Problem, z):

@@ -3,7 +3,7 @@
     res  = solve.fit(pb, u0)                 # pure JAX (lax.while_loop): the caller jits it
     res  = solve.multistart(pb, U0)          # U0 (n, P): vmapped starts, the best kept
     unc  = solve.uncertainty(pb, res)        # numpy: std errors, 95 % intervals, correlations
-    fits = solve.fit_percent(pb, layout, predictions)    # 100 (1 − NRMSE) per channel
+    fits = solve.fit_percent(pb, layout, solve.predicted_samples(pb, res))   # 100 (1 − NRMSE) per channel
 
 LM (Marquardt's scaling D = diag(N), Nielsen's damping update) on z = [u_θ; δ]:
 
@@ -42,7 +42,7 @@ Z95 = 1.959963984540054
 class Result:
     """z (D,) the solution [u_θ; δ]; cost (); iterations (); N (D, D), g (D,) at z;
     converged () (bool); history (max_iter + 1, 2): cost and λ after each iteration (NaN after
-    the last)."""
+    the last); r (S, R), c (S, dc) the standardised measurement and continuity residuals at z."""
     z: jax.Array
     cost: jax.Array
     iterations: jax.Array
@@ -50,6 +50,8 @@ class Result:
     g: jax.Array
     converged: jax.Array
     history: jax.Array
+    r: jax.Array
+    c: jax.Array
 
 
 def _bounds(pb: shooting.Problem):
@@ -77,8 +79,8 @@ def fit(pb: shooting.Problem, u0, loss="l2", k=1.345, max_iter=60, xtol=1e-12, f
     # candidate z_c, which is accepted (or rejected) against the current z; the first
     # candidate is the start itself, accepted against an infinite cost.
     def body(s):
-        z, N, g, c, z_c, pred, lam, nu, it, done, hist = s
-        N2, g2, c2 = shooting.normal_equations(pb, z_c, loss, k)
+        z, N, g, c, r, cr, z_c, pred, lam, nu, it, done, hist = s
+        N2, g2, c2, r2, cr2 = shooting.normal_equations(pb, z_c, loss, k)
         first = it == 0
         ok = first | (jnp.isfinite(c2) & (c2 < c))
         r = (c - c2) / jnp.where(pred > 0, pred, 1.0)
@@ -88,7 +90,7 @@ def fit(pb: shooting.Problem, u0, loss="l2", k=1.345, max_iter=60, xtol=1e-12, f
         flat = ~first & ~warm & ok & (c - c2 <= ftol * c)
         lam = jnp.where(first, lam, jnp.where(ok, lam * jnp.maximum(1 / 3, 1 - (2 * r - 1) ** 3), lam * nu))
         nu = jnp.where(ok, 2.0, 2.0 * nu)
-        z, N, g, c = (jnp.where(ok, a, b) for a, b in ((z_c, z), (N2, N), (g2, g), (c2, c)))
+        z, N, g, c, r, cr = (jnp.where(ok, a, b) for a, b in ((z_c, z), (N2, N), (g2, g), (c2, c), (r2, r), (cr2, cr)))
         # (N + λ D) Δz = −g, solved Jacobi-scaled: columns of J differ by many decades (log
         # inertias, damping in N s/m, continuity rows 1e4-weighted), and with D = diag(N)
         # the scaled system (D^-½ N D^-½ + λ 1) y = −D^-½ g has a unit diagonal
@@ -112,14 +114,17 @@ def fit(pb: shooting.Problem, u0, loss="l2", k=1.345, max_iter=60, xtol=1e-12, f
         pred = -(g @ st + 0.5 * st @ (N @ st))                    # predicted decrease
         done = small | flat | (lam > 1e16)
         hist = hist.at[it].set(jnp.stack([c, lam]))
-        return z, N, g, c, z_next, pred, lam, nu, it + 1, done, hist
+        return z, N, g, c, r, cr, z_next, pred, lam, nu, it + 1, done, hist
 
-    cond = lambda s: (~s[9]) & (s[8] < max_iter + 1)
+    cond = lambda s: (~s[11]) & (s[10] < max_iter + 1)
     one = jnp.ones((), u0.dtype)
-    s = jax.lax.while_loop(cond, body, (z0, jnp.zeros((D, D), u0.dtype), jnp.zeros(D, u0.dtype), jnp.inf * one, z0,
-                                        one, lam0 * one, 2.0 * one, jnp.zeros((), jnp.int32), jnp.zeros((), bool),
-                                        jnp.full((max_iter + 1, 2), jnp.nan, u0.dtype)))
-    return Result(z=s[0], cost=s[3], iterations=s[8], N=s[1], g=s[2], converged=s[9], history=s[10])
+    shapes = jax.eval_shape(lambda z: shooting.residuals(pb, z), z0)
+    r0, c0 = (jnp.zeros(a.shape, a.dtype) for a in shapes)
+    s = jax.lax.while_loop(cond, body, (z0, jnp.zeros((D, D), u0.dtype), jnp.zeros(D, u0.dtype), jnp.inf * one, r0,
+                                        c0, z0, one, lam0 * one, 2.0 * one, jnp.zeros((), jnp.int32),
+                                        jnp.zeros((), bool), jnp.full((max_iter + 1, 2), jnp.nan, u0.dtype)))
+    return Result(z=s[0], cost=s[3], iterations=s[10], N=s[1], g=s[2], converged=s[11], history=s[12],
+                  r=s[4], c=s[5])
 
 
 def multistart(pb: shooting.Problem, U0, **kw) -> Result:
@@ -150,7 +155,7 @@ def uncertainty(pb: shooting.Problem, res: Result, m=None) -> dict:
     P, d, S = pb.n_params, pb.n_local, pb.n_segments
     N = np.asarray(res.N, float)
     z = np.asarray(res.z, float)
-    r, c = (np.asarray(a) for a in shooting.residuals(pb, res.z))
+    r, c = np.asarray(res.r), np.asarray(res.c)
     if m is None:
         m = int(sum(np.count_nonzero(np.asarray(o.weight)) for o in pb.obs.values()))
     n_exp = len(pb.experiments)
@@ -216,6 +221,27 @@ def _euler(q):
 
 COMPONENTS = {"position": ("x", "y", "z"), "quat": ("roll", "pitch", "yaw"), "nu": tuple("uvwpqr"),
               "omega": ("p", "q", "r"), "depth": ("z",)}
+
+
+def predicted_samples(pb: shooting.Problem, res: Result) -> dict:
+    """channel -> the simulated values (S, M, k) at the samples, recovered from the final
+    residuals (no second program): ŷ = y + r σ, and for the attitude q̂ = y ⊗ [√(1 − |e/2|²), e/2]
+    with e = 2 vec(y* ⊗ q̂) the residual times σ."""
+    out = {}
+    for ch, r in shooting.split_residuals(pb, np.asarray(res.r)).items():
+        o = pb.obs[ch]
+        w = np.asarray(o.weight)
+        e = np.where(w > 0, np.asarray(r) / np.where(w > 0, w, 1.0), 0.0)
+        y = np.asarray(o.y)
+        if ch == "quat":
+            v = 0.5 * e
+            half = np.concatenate([np.sqrt(np.maximum(1.0 - np.sum(v * v, -1, keepdims=True), 0.0)), v], -1)
+            aw, av, bw, bv = y[..., :1], y[..., 1:], half[..., :1], half[..., 1:]
+            out[ch] = np.concatenate([aw * bw - np.sum(av * bv, -1, keepdims=True),
+                                      aw * bv + bw * av + np.cross(av, bv)], -1)
+        else:
+            out[ch] = y + e
+    return out
 
 
 def fit_percent(pb: shooting.Problem, layout, pred: dict, experiment=None) -> dict:
