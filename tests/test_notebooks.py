@@ -121,8 +121,49 @@ def check_realistic_plant(ns, tmp_path):
         assert len(mc.samples) == ns["SAMPLES"]
 
 
+def check_ardusub_bluerov2(ns, tmp_path):
+    """The ArduSub study's held-out losses (Sub defaults and tuned parameters, the station
+    mission) are those of one ardusub mission per held-out seed (`config.job.build` with the
+    mission file, 100 Hz, the sensors file; `sweeps.engine.mission.run`, not the tuning engine);
+    the Monte Carlo compared both parameter sets on the same draws; the exported .params file
+    reads back to the tuned parameters (float32)."""
+    import jax
+    import jax.numpy as jnp
+    import uvms_jax as u
+    from uvms_jax import scenarios
+    from sweeps.commands.tune import HOLDOUT_OFFSET
+    from sweeps.config.job import build
+    from sweeps.config.mission import load
+    from sweeps.config.params_file import ardusub_values, read
+    from sweeps.config.uncertainty import DEFAULT, DIST_KEYS
+    from sweeps.engine.mission import run
+    from uvms_jax.scenarios import DisturbanceSpec
+    rep, plant = ns["rep"], ns["PLANT"]
+    name, path = "bluerov2_station", ns["MISSIONS"]["bluerov2_station"]
+    spec = DisturbanceSpec(**{k: DEFAULT[k]["value"] for k in DIST_KEYS if k in DEFAULT})
+    m = build(u.load_preset(plant["preset"]), load(path).scenario(jnp.float32), "ardusub", None, plant["duration"],
+              jnp.float32, control_dt=plant["control_dt"], sensors=plant["sensors"])
+    for which in ("initial", "tuned"):
+        g = rep[f"{which}_gains"]
+        vehicle = dataclasses.replace(m.gains.vehicle, **{k: jnp.asarray(g[k], jnp.float32) for k in ns["TUNE"]["free"]})
+        mw = dataclasses.replace(m, gains=dataclasses.replace(m.gains, vehicle=vehicle))
+        losses = []
+        for i in range(rep["holdout_seeds"]):
+            key = jax.random.PRNGKey(HOLDOUT_OFFSET + i)
+            J, carry, _ = run(mw, record=False, dist=scenarios.draw(mw.scenario, key, spec))
+            assert not bool(carry.diverged)
+            losses.append(float(np.asarray(J, np.float64)[:6].sum()))
+        np.testing.assert_allclose(rep["scenarios"][name][which]["loss"], np.mean(losses), **F32, err_msg=which)
+    samples = ns["mc"][name].samples
+    assert {r["gains"] for r in samples} == {"defaults", "tuned"} and len(samples) == 2 * ns["SAMPLES"]
+    exported = ardusub_values(read(ns["out"] / "tuned.params"))
+    for k in ns["TUNE"]["free"]:
+        assert np.float32(exported[k]) == np.float32(rep["tuned_gains"][k]), k
+
+
 CHECKS = {"quickstart.ipynb": check_quickstart, "sweep_and_montecarlo.ipynb": check_sweep_and_montecarlo,
-          "tune_s2.ipynb": check_tune_s2, "realistic_plant.ipynb": check_realistic_plant}
+          "tune_s2.ipynb": check_tune_s2, "realistic_plant.ipynb": check_realistic_plant,
+          "ardusub_bluerov2.ipynb": check_ardusub_bluerov2}
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
