@@ -263,6 +263,7 @@ def _run(args, cfg, store) -> int:
     store.resolved = resolved
     job = describe("tune", args, base, {m.name: m for m in missions}, tune=resolved)
     print_or_go(job, args)
+    _compile_step_early(cfg, missions, tuning, opt, data, theta0, m0, dtype)
     w = jnp.asarray(cfg["weights"], dtype)
     with Progress(say).phase("compiling the tuning loss and evaluating the starting gains", cache_hint()):
         _, aux0 = programs.loss(missions, tuning)(jnp.asarray(theta0, dtype), data, w,
@@ -400,6 +401,22 @@ def _best_from(state_path):
     with np.load(state_path) as z:
         theta, loss = np.asarray(z["best_theta"]), np.asarray(z["best_loss"])
     return theta if theta.ndim == 1 else theta[int(np.argmin(np.nan_to_num(loss, nan=np.inf)))]
+
+
+def _compile_step_early(cfg, missions, tuning, opt, data, theta0, m0, dtype) -> None:
+    """Start compiling the gradient step in a background thread (`tuning_programs.Prepared`),
+    for the arguments `gradient.run` will give it, while the starting loss compiles and runs:
+    the two compiles share the machine's cores instead of following each other. One start only
+    (the multi-start program keeps its compile at the first step)."""
+    if cfg["starts"] > 1 or cfg["pareto"]:
+        return
+    import jax
+    import jax.numpy as jnp
+    from ..engine import tuning_programs as programs
+    theta = jnp.asarray(theta0, dtype)
+    l_ref = jax.ShapeDtypeStruct((len(tuning.problems),), jnp.dtype(dtype))      # J0·w: known after the loss
+    step_fn = programs.step(missions, tuning, opt, programs.opt_settings(cfg), cfg["mode"], cfg["checkpoint"])
+    step_fn.start(theta, opt.init(theta), data, jnp.asarray(cfg["weights"], dtype), l_ref, jnp.asarray(m0, dtype))
 
 
 def _rollouts_per_step(cfg, tuning) -> int:

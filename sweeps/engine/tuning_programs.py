@@ -1,6 +1,7 @@
 """The compiled programs of `uvms tune`, built once per tuning structure in the process.
 
     step_fn = step(missions, tuning, opt, opt_settings(cfg), mode, checkpoint)   # gradient.make_step
+    step_fn.start(*example_args)        # compile it in a background thread (XLA compiles outside the GIL)
     multi   = step(..., multi=True)                                          # make_multistep
     loss_fn = loss(missions, tuning)                                        # gradient.make_loss
     batch   = batch_loss(missions, tuning)                                  # baselines.make_batch_loss
@@ -16,7 +17,12 @@ names the controllers by their `Mission.controller_name` (controllers and planne
 numbers: `mission.runner` relies on the same). The step, loss and held-out programs are
 compile-bound (`compile_options.fast`); CMA-ES's population program runs long batches and
 keeps XLA's defaults. Benchmarks that count compilation run each
-method in a fresh process (benchmarks/tune_clock.py)."""
+method in a fresh process (benchmarks/tune_clock.py).
+
+The step programs are `Prepared`: compiled ahead of time per argument shape (`jit(...).lower(
+...).compile()`), which `start` can do in a background thread while the main thread compiles
+and evaluates something else (the starting loss); a call waits for that compile, then runs
+the compiled executable. The results are those of the jitted function (the same program)."""
 
 from __future__ import annotations
 
@@ -28,6 +34,46 @@ from .compile_options import fast
 from .mission import sensor_structure
 
 _PROGRAMS: dict = {}
+
+
+def _avals(args) -> tuple:
+    """The shapes, dtypes and weak types of a call's arguments, and their tree: a compiled
+    executable's key."""
+    import jax
+    leaves, tree = jax.tree_util.tree_flatten(args)
+    return tree, tuple((tuple(np.shape(x)), str(getattr(x, "dtype", np.asarray(x).dtype)),
+                        bool(getattr(x, "weak_type", False))) for x in leaves)
+
+
+class Prepared:
+    """A jitted function compiled ahead of time per argument shape (module notes)."""
+
+    def __init__(self, jitted):
+        self.jitted = jitted
+        self._compiled: dict = {}
+        self._pending: dict = {}
+
+    def start(self, *args):
+        """Compile for these arguments (arrays or jax.ShapeDtypeStruct) in a background thread;
+        returns at once. A later call with arguments of these shapes waits for it."""
+        import concurrent.futures
+        key = _avals(args)
+        if key in self._compiled or key in self._pending:
+            return
+        pool = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="uvms-compile")
+        self._pending[key] = pool.submit(lambda: self.jitted.lower(*args).compile())
+        pool.shutdown(wait=False)
+
+    def compiled(self, *args):
+        """The executable for these arguments (compiled now, or the background compile's)."""
+        key = _avals(args)
+        if key not in self._compiled:
+            fut = self._pending.pop(key, None)
+            self._compiled[key] = fut.result() if fut is not None else self.jitted.lower(*args).compile()
+        return self._compiled[key]
+
+    def __call__(self, *args):
+        return self.compiled(*args)(*args)
 
 
 def structure(missions, tuning) -> tuple:
@@ -60,7 +106,7 @@ def step(missions, tuning, opt, settings: tuple, mode: str, checkpoint: int, mul
     from tuning import gradient
     make = gradient.make_multistep if multi else gradient.make_step
     key = ("multistep" if multi else "step", structure(missions, tuning), tuple(settings), mode, int(checkpoint))
-    return _get(key, lambda: make(tuning, opt, mode, checkpoint, compiler_options=fast()))
+    return _get(key, lambda: Prepared(make(tuning, opt, mode, checkpoint, compiler_options=fast())))
 
 
 def loss(missions, tuning):
