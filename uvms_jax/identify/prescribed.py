@@ -25,6 +25,17 @@ import jax.numpy as jnp
 from ..types import Current, Model, State
 
 
+def mv(A, x):
+    """A x for a small matrix, as a multiply and a sum: XLA's CPU backend compiles a dot per
+    product, ~2.5x slower to compile than the fused elementwise form (measured)."""
+    return jnp.sum(A * x[None, :], axis=1)
+
+
+def mm(A, B):
+    """A B for small matrices (elementwise form, as `mv`)."""
+    return jnp.sum(A[:, :, None] * B[None, :, :], axis=1)
+
+
 def skew(a):
     """S(a) (3, 3), S(a) b = a × b."""
     z = jnp.zeros_like(a[0])
@@ -42,13 +53,13 @@ def quat_to_rot(q):
 def rigid_inertia(mass, com, inertia_com):
     """M_RB = [[m 1, −m S(c)], [m S(c), I_c − m S(c)²]] (6, 6) about the frame origin."""
     S = skew(com)
-    return jnp.block([[mass * jnp.eye(3, dtype=S.dtype), -mass * S], [mass * S, inertia_com - mass * S @ S]])
+    return jnp.block([[mass * jnp.eye(3, dtype=S.dtype), -mass * S], [mass * S, inertia_com - mass * mm(S, S)]])
 
 
 def motion_transform(R, p):
     """X = [[Rᵀ, −Rᵀ S(p)], [0, Rᵀ]] (6, 6): parent motion -> child, child at p with axes R."""
     Rt = R.T
-    return jnp.block([[Rt, -Rt @ skew(p)], [jnp.zeros_like(Rt), Rt]])
+    return jnp.block([[Rt, -mm(Rt, skew(p))], [jnp.zeros_like(Rt), Rt]])
 
 
 def force_cross(v, f):
@@ -74,11 +85,11 @@ def _safe_norm(x):
 def _bias(model, I_RB, M_A, v, k, vc, ac, flow, rho_volume, cob, ext):
     """p = v ×* (I_RB v) − f_ext + [v_r ×* (M_A v_r) − w M_A a_flow − w f_FK] (wet), as
     `dynamics._body_bias`: v_r = [v − v_c; ω], a_flow = w [−ω × v_c + a_c; 0]."""
-    bias = force_cross(v, I_RB @ v) - ext
+    bias = force_cross(v, mv(I_RB, v)) - ext
     if model.wet:
         v_r = jnp.concatenate([v[:3] - vc, v[3:]])
         a_flow = flow * jnp.concatenate([-jnp.cross(v[3:], vc) + ac, jnp.zeros_like(vc)])
-        bias = bias + force_cross(v_r, M_A @ v_r) - M_A @ a_flow
+        bias = bias + force_cross(v_r, mv(M_A, v_r)) - mv(M_A, a_flow)
         bias = bias - _wrench_at(flow * rho_volume * ac, cob)          # f_FK = ρ V a_c at r_b
     return bias
 
@@ -94,7 +105,7 @@ def link_transform(model: Model, i: int, q_i):
     a = arm.axis[i]
     c, s = jnp.cos(q_i), jnp.sin(q_i)
     Rq = c * jnp.eye(3, dtype=a.dtype) + s * skew(a) + (1 - c) * jnp.outer(a, a)      # Rodrigues
-    R = arm.joint_R[i] @ Rq
+    R = mm(arm.joint_R[i], Rq)
     return R, arm.joint_p[i], motion_transform(R, arm.joint_p[i])
 
 
@@ -107,13 +118,13 @@ def vehicle_acceleration(model: Model, state: State, tau_v, qdd, current: Curren
         vc = ac = jnp.zeros(3, state.nu.dtype)
         flow = jnp.zeros((), state.nu.dtype)
     else:
-        vc, ac, flow = R_IB.T @ current.velocity, R_IB.T @ current.acceleration, current.flow_forces
+        vc, ac, flow = mv(R_IB.T, current.velocity), mv(R_IB.T, current.acceleration), current.flow_forces
     v = state.nu
     I_RB = rigid_inertia(veh.mass, veh.com, veh.inertia)
     ext = _restoring(veh.weight, veh.com, rho * g * veh.volume, veh.cob, k)
     if model.wet:
         nu_r = jnp.concatenate([v[:3] - vc, v[3:]])
-        ext = ext - (veh.damping_linear @ nu_r + veh.damping_quadratic @ (jnp.abs(nu_r) * nu_r))
+        ext = ext - (mv(veh.damping_linear, nu_r) + mv(veh.damping_quadratic, jnp.abs(nu_r) * nu_r))
     f0 = _bias(model, I_RB, veh.added_mass, v, k, vc, ac, flow, rho * veh.volume, veh.cob, ext)   # a_0 = 0
     Xs, fs, Is = [], [], []
     a = jnp.zeros_like(v)
@@ -121,9 +132,9 @@ def vehicle_acceleration(model: Model, state: State, tau_v, qdd, current: Curren
         R, p, X = link_transform(model, i, state.q[i])
         S = jnp.concatenate([jnp.zeros(3, v.dtype), arm.axis[i]])
         vJ = S * state.qd[i]
-        v = X @ v + vJ                                             # v_i = X_i v_λ + S q̇_i
-        a = X @ a + S * qdd[i] + motion_cross(v, vJ)               # a_i = X_i a_λ + S q̈_i + v_i × S q̇_i
-        k, vc, ac = R.T @ k, R.T @ vc, R.T @ ac
+        v = mv(X, v) + vJ                                             # v_i = X_i v_λ + S q̇_i
+        a = mv(X, a) + S * qdd[i] + motion_cross(v, vJ)               # a_i = X_i a_λ + S q̈_i + v_i × S q̇_i
+        k, vc, ac = mv(R.T, k), mv(R.T, vc), mv(R.T, ac)
         I_RB = rigid_inertia(arm.mass[i], arm.com[i], arm.inertia[i])
         ext = _restoring(arm.mass[i] * g, arm.com[i], rho * g * arm.volume[i], arm.cob[i], k)
         if model.wet:
@@ -133,7 +144,7 @@ def vehicle_acceleration(model: Model, state: State, tau_v, qdd, current: Curren
                   + arm.drag_quadratic_norm[i] * _safe_norm(v_d) * v_d)
             ext = ext + _wrench_at(F, d)
         I = I_RB + arm.added_mass[i]
-        fs.append(I @ a + _bias(model, I_RB, arm.added_mass[i], v, k, vc, ac, flow, rho * arm.volume[i],
+        fs.append(mv(I, a) + _bias(model, I_RB, arm.added_mass[i], v, k, vc, ac, flow, rho * arm.volume[i],
                                 arm.cob[i], ext))                   # f_i = I_i a_i + p_i
         Xs.append(X)
         Is.append(I)
@@ -141,7 +152,7 @@ def vehicle_acceleration(model: Model, state: State, tau_v, qdd, current: Curren
     for i in reversed(range(model.n_joints)):                      # inward: X_iᵀ onto the parent
         Fi = fs[i] if F is None else fs[i] + F
         Ii = Is[i] if Ic is None else Is[i] + Ic
-        F, Ic = Xs[i].T @ Fi, Xs[i].T @ Ii @ Xs[i]
+        F, Ic = mv(Xs[i].T, Fi), mm(Xs[i].T, mm(Ii, Xs[i]))
     h_v = f0 if F is None else f0 + F                              # M_vq q̈ + h_v
     M_vv = veh.added_mass + rigid_inertia(veh.mass, veh.com, veh.inertia) + (0.0 if Ic is None else Ic)
     return jnp.linalg.solve(M_vv, tau_v - h_v)

@@ -83,12 +83,12 @@ def fit(pb: shooting.Problem, u0, loss="l2", k=1.345, max_iter=60, xtol=1e-12, f
         N2, g2, c2, r2, cr2 = shooting.normal_equations(pb, z_c, loss, k)
         first = it == 0
         ok = first | (jnp.isfinite(c2) & (c2 < c))
-        r = (c - c2) / jnp.where(pred > 0, pred, 1.0)
+        ratio = (c - c2) / jnp.where(pred > 0, pred, 1.0)          # actual / predicted decrease
         step = z_c - z
         warm = it <= warmup
         small = ~first & ~warm & (jnp.max(jnp.abs(step) / (1 + jnp.abs(z))) <= xtol)
         flat = ~first & ~warm & ok & (c - c2 <= ftol * c)
-        lam = jnp.where(first, lam, jnp.where(ok, lam * jnp.maximum(1 / 3, 1 - (2 * r - 1) ** 3), lam * nu))
+        lam = jnp.where(first, lam, jnp.where(ok, lam * jnp.maximum(1 / 3, 1 - (2 * ratio - 1) ** 3), lam * nu))
         nu = jnp.where(ok, 2.0, 2.0 * nu)
         z, N, g, c, r, cr = (jnp.where(ok, a, b) for a, b in ((z_c, z), (N2, N), (g2, g), (c2, c), (r2, r), (cr2, cr)))
         # (N + λ D) Δz = −g, solved Jacobi-scaled: columns of J differ by many decades (log
