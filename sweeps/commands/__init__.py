@@ -17,6 +17,7 @@ REGISTRY = {
     "montecarlo": "montecarlo",
     "tune": "tune",
     "check-controller": "check_controller",
+    "identify": "identify",
     "export-urdf": "export",
     "cache": "cache",
 }

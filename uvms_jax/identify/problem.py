@@ -143,10 +143,10 @@ def build(model, experiments, names, h=0.02, segment=2.0, arm="angles", smoothin
 
     u_exp, seg_rows, obs_rows, K_all = [], [], [], []
     for ei, e in enumerate(exps):
-        if "pwm" in e and inp not in e:
+        if "pwm" in e and inp not in e and f"{inp}.applied" not in e:
             raise ValueError(f"{e.source or e.name}: thruster PWM must be converted to thrust [N] by the reader "
                              f"(a thrust curve in the map file)")
-        used = [c for c in want if c in e]
+        used = [key for key in e.signals if key.split(".")[0] in want]     # "quat.imu": a second sensor
         if not used:
             raise ValueError(f"{e.source or e.name}: none of the channels {', '.join(want)} to compare with")
         span = [e[c].t for c in used] + ([e["q"].t] if (arm == "angles" and n) else [])
@@ -157,7 +157,8 @@ def build(model, experiments, names, h=0.02, segment=2.0, arm="angles", smoothin
         if K < L:
             raise ValueError(f"{e.source or e.name}: {t_end - t_start:.3g} s of data, shorter than one segment ({segment} s)")
         t_grid = t_start + h * np.arange(K)
-        u = replay.hold(e[inp].t, e[inp].y, t_grid) if inp in e else np.zeros((K, k))
+        src = f"{inp}.applied" if f"{inp}.applied" in e else inp       # what was applied, where logged
+        u = replay.hold(e[src].t, e[src].y, t_grid) if src in e else np.zeros((K, k))
         tq = replay.hold(e["tau_q"].t, e["tau_q"].y, t_grid) if (arm == "torques" and n and "tau_q" in e) else None
         spline = replay.joint_spline(e["q"].t, e["q"].y, smoothing) if (arm == "angles" and n) else None
         u_exp.append(u)
@@ -186,12 +187,12 @@ def build(model, experiments, names, h=0.02, segment=2.0, arm="angles", smoothin
     S = len(seg_rows)
     for c in chans:
         width = next(o[c][3].shape[1] for o in obs_rows if c in o)
-        kr = 3 if c == "quat" else width
+        kr = 3 if c.split(".")[0] == "quat" else width
         M = max(len(o[c][0]) if c in o else 0 for o in obs_rows)
         M = max(PAD, -(-M // PAD) * PAD)
         step, frac, y = np.zeros((S, M), int), np.zeros((S, M)), np.zeros((S, M, width))
         wt, tm, ok = np.zeros((S, M, kr)), np.zeros((S, M)), np.zeros((S, M), bool)
-        if c == "quat":
+        if c.split(".")[0] == "quat":
             y[..., 0] = 1.0
         for s, o in enumerate(obs_rows):
             if c not in o:

@@ -132,7 +132,9 @@ def _interp(traj, step, frac):
 
 
 def predicted(channel: str, x: State):
-    """The channel's value (M, k) of interpolated states x (leading axis M)."""
+    """The channel's value (M, k) of interpolated states x (leading axis M); a labelled key
+    ("quat.imu") is its channel."""
+    channel = channel.split(".")[0]
     if channel == "position":
         return x.p
     if channel == "quat":
@@ -151,7 +153,7 @@ def predicted(channel: str, x: State):
 
 
 def _residual(channel, yhat, obs_y, weight):
-    if channel == "quat":
+    if channel.split(".")[0] == "quat":
         return jax.vmap(attitude_error)(obs_y, yhat) * weight
     return (yhat - obs_y) * weight
 

@@ -233,7 +233,7 @@ def predicted_samples(pb: shooting.Problem, res: Result) -> dict:
         w = np.asarray(o.weight)
         e = np.where(w > 0, np.asarray(r) / np.where(w > 0, w, 1.0), 0.0)
         y = np.asarray(o.y)
-        if ch == "quat":
+        if ch.split(".")[0] == "quat":
             v = 0.5 * e
             half = np.concatenate([np.sqrt(np.maximum(1.0 - np.sum(v * v, -1, keepdims=True), 0.0)), v], -1)
             aw, av, bw, bv = y[..., :1], y[..., 1:], half[..., :1], half[..., 1:]
@@ -255,9 +255,10 @@ def fit_percent(pb: shooting.Problem, layout, pred: dict, experiment=None) -> di
         y, yh = np.asarray(o.y)[ok], np.asarray(pred[ch])[ok]
         if len(y) < 2:
             continue
-        if ch == "quat":
+        base = ch.split(".")[0]
+        if base == "quat":
             y, yh = _euler(y / np.linalg.norm(y, axis=1, keepdims=True)), _euler(yh)
-        names = COMPONENTS.get(ch, tuple(str(i + 1) for i in range(y.shape[1])))
+        names = COMPONENTS.get(base, tuple(str(i + 1) for i in range(y.shape[1])))
         for j, nm in enumerate(names):
             den = np.linalg.norm(y[:, j] - y[:, j].mean())
             out[f"{ch}.{nm}"] = float(100.0 * (1.0 - np.linalg.norm(y[:, j] - yh[:, j]) / den)) if den > 0 else float("nan")

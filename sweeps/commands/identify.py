@@ -1,0 +1,210 @@
+"""`uvms identify`: fit the plant's hydrodynamic parameters to recorded runs, with error bars.
+
+Logs in (`sweeps.logs`: a map file, or self-describing .npz / wide .csv files), the model's
+values as priors and starting point, output-error multiple shooting and Levenberg–Marquardt
+(`uvms_jax.identify`), then in --out: the identified model file (readable by --model),
+report.json / report.md (each parameter with its standard error and 95 % interval,
+correlations above 0.95 flagged, fit % per channel on the training and the held-out
+experiments) and measured-vs-simulated plots. Exit status 1 when the identified model
+predicts the held-out experiments no better than the prior; 2 on an input error.
+
+Identification always runs in float64 (Levenberg–Marquardt on the normal equations needs it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from ..errors import UsageError
+from .flags import common
+
+DEFAULT_FREE = ("added_mass.u", "added_mass.v", "added_mass.w", "damping_quadratic.u", "damping_quadratic.v",
+                "damping_quadratic.w", "buoyancy")
+EXAMPLES = """Examples (from the repository root; synthetic logs first, then the fit):
+  uvms simulate --model tests/models/phoenix_2link.toml --scenario S1 --duration 8 --out runs/id-logs
+  uvms identify --logs runs/id-logs/trajectory.npz --model tests/models/phoenix_2link.toml \\
+      --free added_mass.u,added_mass.w,damping_quadratic.w,buoyancy --segment 2 --out runs/id
+  uvms simulate --model runs/id/identified.toml --scenario S1 --duration 8 --out runs/id-check
+
+Parameters: added_mass.u..r (lumped inertia M_RB + M_A per axis), damping_linear.u..r,
+damping_quadratic.u..r, buoyancy (W - B), cob.x|y|z, thrust_gain[.j], time_constant[.j],
+friction.j, friction_coulomb.j, payload, current.x|y|z@EXPERIMENT.
+Log formats: docs/formats.md#logs"""
+
+
+def add_parser(sub):
+    """The `uvms identify` subcommand and its flags."""
+    e = sub.add_parser("identify", help="fit the plant's hydrodynamic parameters to recorded logs",
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       description=__doc__, epilog=EXAMPLES)
+    common(e)
+    e.add_argument("--logs", nargs="+", default=None, metavar="MAP.toml|FILE",
+                   help="a map file naming every experiment's files, columns, units and frames, or one or "
+                        "more self-describing logs (.npz of uvms simulate, canonical wide .csv)")
+    e.add_argument("--data-root", default=None, help="where the map file's data files are (overrides its data_root)")
+    e.add_argument("--free", default=None, metavar="A,B,...",
+                   help=f"parameters to fit (default: {','.join(DEFAULT_FREE)})")
+    e.add_argument("--fix", default=None, metavar="NAME[=VALUE],...",
+                   help="parameters held: at VALUE, or at the model's value (removes them from --free)")
+    e.add_argument("--holdout", default=None, metavar="EXP,...",
+                   help="whole experiments kept out of the fit and predicted by it (fit %% vs the prior)")
+    e.add_argument("--arm", default="angles", choices=("angles", "torques"),
+                   help="the arm follows its logged joint angles (default) or is driven by logged joint torques")
+    e.add_argument("--dt", type=float, default=0.02, help="simulation grid step [s] (default 0.02)")
+    e.add_argument("--segment", type=float, default=2.0, help="multiple-shooting segment length [s] (default 2)")
+    e.add_argument("--loss", default="l2", choices=("l2", "huber", "cauchy"), help="robust loss (default l2)")
+    e.add_argument("--starts", type=int, default=1, help="multi-start: the prior and N-1 perturbations (default 1)")
+    e.add_argument("--smoothing", default=None,
+                   help="joint-angle spline: none (interpolating, default), gcv, or a smoothing penalty")
+    e.add_argument("--max-iter", type=int, default=60, help="Levenberg-Marquardt iterations (default 60)")
+    return e
+
+
+def _names(text):
+    return [s.strip() for s in (text or "").split(",") if s.strip()]
+
+
+def _read_logs(args, model):
+    from .. import logs
+    if not args.logs:
+        raise UsageError("identify needs --logs MAP.toml (or .npz / .csv log files)")
+    m = int(model.actuators.allocation.shape[-1]) or None
+    if len(args.logs) == 1 and args.logs[0].lower().endswith(".toml"):
+        return list(logs.read(args.logs[0], data_root=args.data_root, n_joints=model.n_joints, m_thrusters=m))
+    if any(p.lower().endswith(".toml") for p in args.logs):
+        raise UsageError("--logs: give one map file, or log files without a map, not both")
+    return [logs.read_file(p, n_joints=model.n_joints, m_thrusters=m) for p in args.logs]
+
+
+def _parse_fix(text, model):
+    """{name: value or None} of --fix."""
+    out = {}
+    for item in _names(text):
+        name, _, value = item.partition("=")
+        try:
+            out[name.strip()] = float(value) if value.strip() else None
+        except ValueError:
+            raise UsageError(f"--fix {item}: the value must be a number") from None
+    return out
+
+
+def run(args) -> int:
+    if not args.out:
+        raise UsageError("identify needs --out DIR")
+    if args.dt <= 0 or args.segment < args.dt:
+        raise UsageError("--dt must be > 0 and --segment at least one step")
+    if args.starts < 1 or args.max_iter < 1:
+        raise UsageError("--starts and --max-iter must be >= 1")
+    import jax
+    with jax.enable_x64(True):
+        return _run(args)
+
+
+def _run(args) -> int:
+    import dataclasses
+
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from uvms_jax.identify import params, problem, solve
+    from ..config.models import resolve_model
+    from . import identify_report as report
+
+    t_start = time.perf_counter()
+    model = resolve_model(args)
+    exps = _read_logs(args, model)
+    names_all = [e.name for e in exps]
+    hold = _names(args.holdout)
+    for h in hold:
+        if h not in names_all:
+            raise UsageError(f"--holdout {h}: no experiment of that name (experiments: {', '.join(names_all)})")
+    train = [e for e in exps if e.name not in hold]
+    test = [e for e in exps if e.name in hold]
+    if not train:
+        raise UsageError("--holdout leaves no experiment to fit")
+    fix = _parse_fix(args.fix, model)
+    free = [n for n in (_names(args.free) or DEFAULT_FREE) if n not in fix]
+    if not free:
+        raise UsageError("no free parameter left (--free minus --fix)")
+    smoothing = None if args.smoothing in (None, "none") else args.smoothing
+    if smoothing not in (None, "gcv"):
+        try:
+            smoothing = float(smoothing)
+        except ValueError:
+            raise UsageError("--smoothing: none, gcv or a number") from None
+    try:
+        fixed = [n for n, v in fix.items() if v is not None]
+        if fixed:
+            params.spec(model, fixed, names_all)
+            model = params.apply(model, fixed, jnp.asarray([fix[n] for n in fixed]))
+        pb, layout = problem.build(model, train, free, h=args.dt, segment=args.segment, arm=args.arm,
+                                   smoothing=smoothing)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+
+    fit = jax.jit(lambda pb, U0: solve.multistart(pb, U0, loss=args.loss, max_iter=args.max_iter))
+    U0 = jnp.asarray(solve.starts(pb, args.starts, seed=getattr(args, "seed", 0) or 0))
+    if not args.quiet:
+        print(f"identify: {len(free)} parameters from {len(train)} experiment(s), {pb.n_segments} segments of "
+              f"{args.segment:g} s; compiling ...", flush=True)
+    t0 = time.perf_counter()
+    res = jax.block_until_ready(fit(pb, U0))
+    t_fit = time.perf_counter() - t0
+    unc = solve.uncertainty(pb, res)
+    theta = unc["value"]
+    fits = {"training": solve.fit_percent(pb, layout, solve.predicted_samples(pb, res))}
+    per_exp = {e.name: solve.fit_percent(pb, layout, solve.predicted_samples(pb, res), e.name) for e in train}
+
+    # the prior on the same data: θ held at the prior, only the segment starts fitted (same program)
+    held = dataclasses.replace(pb, free=jnp.zeros(pb.n_params))
+    res_prior = fit(held, jnp.asarray(pb.spec().to_u(pb.prior))[None])
+    fits["training_prior"] = solve.fit_percent(pb, layout, solve.predicted_samples(pb, res_prior))
+    status = 0
+    if test:
+        shared = [n for n in free if "@" not in n]
+        ident = params.apply(model, free, jnp.asarray(theta))
+        try:
+            pb_t, lay_t = problem.build(ident, test, shared or free[:1], h=args.dt, segment=args.segment,
+                                        arm=args.arm, smoothing=smoothing)
+            pb_p, _ = problem.build(model, test, shared or free[:1], h=args.dt, segment=args.segment,
+                                    arm=args.arm, smoothing=smoothing)
+        except ValueError as e:
+            raise UsageError(f"--holdout: {e}") from None
+        zero = lambda p: dataclasses.replace(p, free=jnp.zeros(p.n_params))
+        r_t = fit(zero(pb_t), jnp.asarray(pb_t.spec().to_u(pb_t.prior))[None])
+        r_p = fit(zero(pb_p), jnp.asarray(pb_p.spec().to_u(pb_p.prior))[None])
+        fits["holdout"] = solve.fit_percent(pb_t, lay_t, solve.predicted_samples(pb_t, r_t))
+        fits["holdout_prior"] = solve.fit_percent(pb_p, lay_t, solve.predicted_samples(pb_p, r_p))
+        better = _mean(fits["holdout"]) > _mean(fits["holdout_prior"])
+        status = 0 if better else 1
+        holdout_pred = (pb_t, lay_t, solve.predicted_samples(pb_t, r_t))
+    else:
+        holdout_pred = None
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    info = {"free": free, "fixed": fix, "experiments": [e.name for e in train], "holdout": hold,
+            "iterations": int(res.iterations), "converged": bool(res.converged), "cost": float(res.cost),
+            "fit_s": t_fit, "wall_s": time.perf_counter() - t_start, "dt": args.dt, "segment": args.segment,
+            "arm": args.arm, "loss": args.loss, "starts": args.starts, "logs": args.logs,
+            "model": args.model or args.preset}
+    report.write_model(out / "identified.toml", args, model, free, theta, unc, pb, info)
+    report.write_reports(out, free, pb, unc, fits, per_exp, info)
+    report.plots(out, pb, layout, solve.predicted_samples(pb, res), holdout_pred)
+    from ..output import write_manifest
+    write_manifest(out, args, {"identify": info})
+    if not args.quiet:
+        print(report.summary(free, pb, unc, fits, info))
+        print(f"wrote {out}/identified.toml, report.json, report.md, plots/")
+        if test and status:
+            print("the identified model predicts the held-out experiments no better than the prior (exit 1)")
+    return status
+
+
+def _mean(fits: dict) -> float:
+    import numpy as np
+    v = [x for x in fits.values() if np.isfinite(x)]
+    return float(np.mean(v)) if v else float("-inf")
