@@ -143,3 +143,31 @@ def test_surge_only_data_flags_the_unexcited_parameters(model, noisy):
     assert ("damping_linear.u", "damping_quadratic.u") in {(a, b) for a, b, _ in unc["correlated"]}
     inside = (unc["lo95"] <= truth_x) & (truth_x <= unc["hi95"])
     assert inside.sum() >= len(NAMES) - 1, dict(zip(NAMES, inside))
+
+
+def test_identified_model_file_and_reports(noisy, tmp_path):
+    """What `uvms identify` writes from a fit (no second program): the model file loads back
+    with the identified numbers, the reports carry every parameter with its interval."""
+    import argparse
+    import json
+
+    from sweeps.commands import identify_report as report
+    pb, layout, res, x, unc = noisy
+    model = U.load_model_file(str(MODEL))
+    args = argparse.Namespace(model=str(MODEL), preset=None)
+    info = {"model": str(MODEL), "logs": ["e1.npz", "e2.npz"], "experiments": ["e1", "e2"], "holdout": [],
+            "iterations": int(res.iterations), "converged": bool(res.converged), "fit_s": 0.0, "wall_s": 0.0}
+    report.write_model(tmp_path / "identified.toml", args, model, list(NAMES), x, unc, pb, info)
+    back = U.load_model_file(str(tmp_path / "identified.toml"))
+    np.testing.assert_allclose(np.diag(back.vehicle.added_mass)[[0, 2, 4]], x[:3], rtol=1e-12)
+    np.testing.assert_allclose([back.vehicle.damping_linear[0, 0], back.vehicle.damping_quadratic[0, 0],
+                                back.vehicle.damping_quadratic[2, 2]], x[3:6], rtol=1e-12)
+    np.testing.assert_allclose(back.vehicle.weight - back.rho * back.gravity * back.vehicle.volume, x[6], rtol=1e-9)
+    np.testing.assert_allclose(back.vehicle.cob[2], x[7], rtol=1e-12)
+    assert "# parameter: prior -> identified" in (tmp_path / "identified.toml").read_text()
+    fits = {"training": solve.fit_percent(pb, layout, solve.predicted_samples(pb, res))}
+    report.write_reports(tmp_path, list(NAMES), pb, unc, fits, {}, info)
+    data = json.loads((tmp_path / "report.json").read_text())
+    assert set(data["parameters"]) == set(NAMES) and "position.x" in data["fit"]["training"]
+    assert all(len(p["ci95"]) == 2 for p in data["parameters"].values())
+    assert "| buoyancy |" in (tmp_path / "report.md").read_text()
