@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import uvms_jax as U
-from uvms_jax.identify import excitation, params, prescribed, problem, replay, shooting, solve
+from uvms_jax.identify import excitation, params, prescribed, problem, replay, solve
 
 MODEL = Path(__file__).parent / "models" / "phoenix_2link.toml"
 

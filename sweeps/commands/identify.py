@@ -107,39 +107,16 @@ def _run(args) -> int:
 
     import jax
     import jax.numpy as jnp
-    import numpy as np
 
-    from uvms_jax.identify import params, problem, solve
+    from uvms_jax.identify import problem, solve
     from ..config.models import resolve_model
     from . import identify_report as report
 
     t_start = time.perf_counter()
     model = resolve_model(args)
     exps = _read_logs(args, model)
-    names_all = [e.name for e in exps]
-    hold = _names(args.holdout)
-    for h in hold:
-        if h not in names_all:
-            raise UsageError(f"--holdout {h}: no experiment of that name (experiments: {', '.join(names_all)})")
-    train = [e for e in exps if e.name not in hold]
-    test = [e for e in exps if e.name in hold]
-    if not train:
-        raise UsageError("--holdout leaves no experiment to fit")
-    fix = _parse_fix(args.fix, model)
-    free = [n for n in (_names(args.free) or DEFAULT_FREE) if n not in fix]
-    if not free:
-        raise UsageError("no free parameter left (--free minus --fix)")
-    smoothing = None if args.smoothing in (None, "none") else args.smoothing
-    if smoothing not in (None, "gcv"):
-        try:
-            smoothing = float(smoothing)
-        except ValueError:
-            raise UsageError("--smoothing: none, gcv or a number") from None
+    model, train, test, free, fix, hold, smoothing = _prepare(args, model, exps)
     try:
-        fixed = [n for n, v in fix.items() if v is not None]
-        if fixed:
-            params.spec(model, fixed, names_all)
-            model = params.apply(model, fixed, jnp.asarray([fix[n] for n in fixed]))
         pb, layout = problem.build(model, train, free, h=args.dt, segment=args.segment, arm=args.arm,
                                    smoothing=smoothing)
     except ValueError as e:
@@ -162,27 +139,11 @@ def _run(args) -> int:
     held = dataclasses.replace(pb, free=jnp.zeros(pb.n_params))
     res_prior = fit(held, jnp.asarray(pb.spec().to_u(pb.prior))[None])
     fits["training_prior"] = solve.fit_percent(pb, layout, solve.predicted_samples(pb, res_prior))
-    status = 0
+    status, holdout_pred = 0, None
     if test:
-        shared = [n for n in free if "@" not in n]
-        ident = params.apply(model, free, jnp.asarray(theta))
-        try:
-            pb_t, lay_t = problem.build(ident, test, shared or free[:1], h=args.dt, segment=args.segment,
-                                        arm=args.arm, smoothing=smoothing)
-            pb_p, _ = problem.build(model, test, shared or free[:1], h=args.dt, segment=args.segment,
-                                    arm=args.arm, smoothing=smoothing)
-        except ValueError as e:
-            raise UsageError(f"--holdout: {e}") from None
-        zero = lambda p: dataclasses.replace(p, free=jnp.zeros(p.n_params))
-        r_t = fit(zero(pb_t), jnp.asarray(pb_t.spec().to_u(pb_t.prior))[None])
-        r_p = fit(zero(pb_p), jnp.asarray(pb_p.spec().to_u(pb_p.prior))[None])
-        fits["holdout"] = solve.fit_percent(pb_t, lay_t, solve.predicted_samples(pb_t, r_t))
-        fits["holdout_prior"] = solve.fit_percent(pb_p, lay_t, solve.predicted_samples(pb_p, r_p))
-        better = _mean(fits["holdout"]) > _mean(fits["holdout_prior"])
-        status = 0 if better else 1
-        holdout_pred = (pb_t, lay_t, solve.predicted_samples(pb_t, r_t))
-    else:
-        holdout_pred = None
+        holdout_pred, fits["holdout"], fits["holdout_prior"] = _holdout(args, model, test, free, theta, fit,
+                                                                        smoothing)
+        status = 0 if _mean(fits["holdout"]) > _mean(fits["holdout_prior"]) else 1
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -202,6 +163,65 @@ def _run(args) -> int:
         if test and status:
             print("the identified model predicts the held-out experiments no better than the prior (exit 1)")
     return status
+
+
+def _holdout(args, model, test, free, theta, fit, smoothing):
+    """(plot data, fit % of the identified model, fit % of the prior) on the held-out
+    experiments: θ held (identified, or the prior), only the segment starts fitted."""
+    import dataclasses
+
+    import jax.numpy as jnp
+
+    from uvms_jax.identify import params, problem, solve
+    shared = [n for n in free if "@" not in n] or free[:1]       # the held-out runs' currents are not known
+    ident = params.apply(model, free, jnp.asarray(theta))
+    try:
+        pb_t, lay_t = problem.build(ident, test, shared, h=args.dt, segment=args.segment, arm=args.arm,
+                                    smoothing=smoothing)
+        pb_p, _ = problem.build(model, test, shared, h=args.dt, segment=args.segment, arm=args.arm,
+                                smoothing=smoothing)
+    except ValueError as e:
+        raise UsageError(f"--holdout: {e}") from None
+    held = lambda p: dataclasses.replace(p, free=jnp.zeros(p.n_params))
+    r_t = fit(held(pb_t), jnp.asarray(pb_t.spec().to_u(pb_t.prior))[None])
+    r_p = fit(held(pb_p), jnp.asarray(pb_p.spec().to_u(pb_p.prior))[None])
+    pred_t = solve.predicted_samples(pb_t, r_t)
+    return ((pb_t, lay_t, pred_t), solve.fit_percent(pb_t, lay_t, pred_t),
+            solve.fit_percent(pb_p, lay_t, solve.predicted_samples(pb_p, r_p)))
+
+
+def _prepare(args, model, exps):
+    """(model with --fix applied, train, test, free names, smoothing) from the flags."""
+    import jax.numpy as jnp
+
+    from uvms_jax.identify import params
+    names_all = [e.name for e in exps]
+    hold = _names(args.holdout)
+    for h in hold:
+        if h not in names_all:
+            raise UsageError(f"--holdout {h}: no experiment of that name (experiments: {', '.join(names_all)})")
+    train = [e for e in exps if e.name not in hold]
+    test = [e for e in exps if e.name in hold]
+    if not train:
+        raise UsageError("--holdout leaves no experiment to fit")
+    fix = _parse_fix(args.fix, model)
+    free = [n for n in (_names(args.free) or DEFAULT_FREE) if n not in fix]
+    if not free:
+        raise UsageError("no free parameter left (--free minus --fix)")
+    smoothing = None if args.smoothing in (None, "none") else args.smoothing
+    if smoothing not in (None, "gcv"):
+        try:
+            smoothing = float(smoothing)
+        except ValueError:
+            raise UsageError("--smoothing: none, gcv or a number") from None
+    fixed = [n for n, v in fix.items() if v is not None]
+    if fixed:
+        try:
+            params.spec(model, fixed, names_all)
+        except ValueError as e:
+            raise UsageError(f"--fix: {e}") from None
+        model = params.apply(model, fixed, jnp.asarray([fix[n] for n in fixed]))
+    return model, train, test, free, fix, hold, smoothing
 
 
 def _mean(fits: dict) -> float:

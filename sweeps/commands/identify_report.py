@@ -74,7 +74,8 @@ def write_model(path: Path, args, model, free, theta, unc, pb, info) -> None:
         return
     spec = copy.deepcopy(spec)
     ident = params.apply(model, free, jnp.asarray(theta))
-    v, kinds = spec.setdefault("vehicle", {}), {n.split(".")[0].split("@")[0] for n in free}
+    held = [n for n, val in (info.get("fixed") or {}).items() if val is not None]     # --fix NAME=VALUE
+    v, kinds = spec.setdefault("vehicle", {}), {n.split(".")[0].split("@")[0] for n in list(free) + held}
     iv = ident.vehicle
     if "added_mass" in kinds:
         v["added_mass"] = np.asarray(iv.added_mass).tolist()
@@ -95,7 +96,7 @@ def write_model(path: Path, args, model, free, theta, unc, pb, info) -> None:
         else:
             v["actuator_time_constant"] = tc
     links = spec.get("arm", {}).get("link", [])
-    for n in free:
+    for n in list(free) + held:
         kind, _, sub = n.partition(".")
         if kind in ("friction", "friction_coulomb") and links:
             key = "friction_viscous" if kind == "friction" else "friction_coulomb"

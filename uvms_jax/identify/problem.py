@@ -116,6 +116,72 @@ def _rot(q):
                      [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
+def _cut(e: Experiment, ei, model, want, inp, k, n, h, L, segment, arm, smoothing):
+    """One experiment on its grid: (held input u (K, k), segment rows, per-segment samples)."""
+    if "pwm" in e and inp not in e and f"{inp}.applied" not in e:
+        raise ValueError(f"{e.source or e.name}: thruster PWM must be converted to thrust [N] by the reader "
+                         f"(a thrust curve in the map file)")
+    used = [key for key in e.signals if key.split(".")[0] in want]     # "quat.imu": a second sensor
+    if not used:
+        raise ValueError(f"{e.source or e.name}: none of the channels {', '.join(want)} to compare with")
+    if arm == "angles" and n and "q" not in e:
+        raise ValueError(f"{e.source or e.name}: arm 'angles' needs the joint angles (channel q)")
+    span = [e[c].t for c in used] + ([e["q"].t] if (arm == "angles" and n) else [])
+    t_start, t_end = max(t[0] for t in span), min(t[-1] for t in span)
+    K = int(np.floor((t_end - t_start) / h + 1e-9))
+    if K < L:
+        raise ValueError(f"{e.source or e.name}: {t_end - t_start:.3g} s of data, shorter than one segment ({segment} s)")
+    t_grid = t_start + h * np.arange(K)
+    src = f"{inp}.applied" if f"{inp}.applied" in e else inp       # what was applied, where logged
+    u = replay.hold(e[src].t, e[src].y, t_grid) if src in e else np.zeros((K, k))
+    tq = replay.hold(e["tau_q"].t, e["tau_q"].y, t_grid) if (arm == "torques" and n and "tau_q" in e) else None
+    spline = replay.joint_spline(e["q"].t, e["q"].y, smoothing) if (arm == "angles" and n) else None
+    sig = {c: (e[c], estimate_noise(e[c])) for c in used}
+    n_seg = K // L
+    segs, obs_rows = [], []
+    for s in range(n_seg):
+        k0 = s * L
+        t0 = t_start + k0 * h
+        drv = replay.make_drive(u[k0:k0 + L], None if tq is None else tq[k0:k0 + L], spline, t0, h, n)
+        segs.append(dict(exp=ei, k0=k0, t0=t0, drive=drv, next=float(s + 1 < n_seg),
+                         x0=_start_state(e, t0, spline, arm, n)))
+        o = {}
+        for c, (sg, sigma) in sig.items():
+            keep = (sg.t >= t0 - 1e-9) & (sg.t < t0 + L * h - 1e-9)
+            tt = sg.t[keep]
+            pos = (tt - t0) / h
+            step = np.clip(np.floor(pos + 1e-9).astype(int), 0, L - 1)
+            o[c] = (tt, step, pos - step, sg.y[keep], sigma)
+        obs_rows.append(o)
+    return u, segs, obs_rows
+
+
+def _pack(obs_rows, S):
+    """(channel -> Obs, channel -> times (S, M), channel -> valid (S, M)) of the per-segment
+    samples, padded to a multiple of PAD."""
+    chans = sorted({c for o in obs_rows for c in o})
+    obs, times, valid = {}, {}, {}
+    for c in chans:
+        width = next(o[c][3].shape[1] for o in obs_rows if c in o)
+        kr = 3 if c.split(".")[0] == "quat" else width
+        M = max(len(o[c][0]) if c in o else 0 for o in obs_rows)
+        M = max(PAD, -(-M // PAD) * PAD)
+        step, frac, y = np.zeros((S, M), int), np.zeros((S, M)), np.zeros((S, M, width))
+        wt, tm, ok = np.zeros((S, M, kr)), np.zeros((S, M)), np.zeros((S, M), bool)
+        if c.split(".")[0] == "quat":
+            y[..., 0] = 1.0
+        for s, o in enumerate(obs_rows):
+            if c not in o:
+                continue
+            tt, st, fr, yy, sigma = o[c]
+            m = len(tt)
+            step[s, :m], frac[s, :m], y[s, :m], tm[s, :m], ok[s, :m] = st, fr, yy, tt, True
+            wt[s, :m] = 1.0 / sigma
+        obs[c] = Obs(step=jnp.asarray(step), frac=jnp.asarray(frac), y=jnp.asarray(y), weight=jnp.asarray(wt))
+        times[c], valid[c] = tm, ok
+    return obs, times, valid
+
+
 def build(model, experiments, names, h=0.02, segment=2.0, arm="angles", smoothing=None,
           cont_sigma=CONT_SIGMA, channels=None, log_scale=False):
     """(Problem, Layout) of `experiments` (a sequence of `Experiment`) for the parameters
@@ -141,68 +207,16 @@ def build(model, experiments, names, h=0.02, segment=2.0, arm="angles", smoothin
     if L < 1:
         raise ValueError(f"segment {segment} s is shorter than the grid step {h} s")
 
-    u_exp, seg_rows, obs_rows, K_all = [], [], [], []
+    u_exp, seg_rows, obs_rows = [], [], []
     for ei, e in enumerate(exps):
-        if "pwm" in e and inp not in e and f"{inp}.applied" not in e:
-            raise ValueError(f"{e.source or e.name}: thruster PWM must be converted to thrust [N] by the reader "
-                             f"(a thrust curve in the map file)")
-        used = [key for key in e.signals if key.split(".")[0] in want]     # "quat.imu": a second sensor
-        if not used:
-            raise ValueError(f"{e.source or e.name}: none of the channels {', '.join(want)} to compare with")
-        span = [e[c].t for c in used] + ([e["q"].t] if (arm == "angles" and n) else [])
-        if arm == "angles" and n and "q" not in e:
-            raise ValueError(f"{e.source or e.name}: arm 'angles' needs the joint angles (channel q)")
-        t_start, t_end = max(t[0] for t in span), min(t[-1] for t in span)
-        K = int(np.floor((t_end - t_start) / h + 1e-9))
-        if K < L:
-            raise ValueError(f"{e.source or e.name}: {t_end - t_start:.3g} s of data, shorter than one segment ({segment} s)")
-        t_grid = t_start + h * np.arange(K)
-        src = f"{inp}.applied" if f"{inp}.applied" in e else inp       # what was applied, where logged
-        u = replay.hold(e[src].t, e[src].y, t_grid) if src in e else np.zeros((K, k))
-        tq = replay.hold(e["tau_q"].t, e["tau_q"].y, t_grid) if (arm == "torques" and n and "tau_q" in e) else None
-        spline = replay.joint_spline(e["q"].t, e["q"].y, smoothing) if (arm == "angles" and n) else None
+        u, segs, obs = _cut(e, ei, model, want, inp, k, n, h, L, segment, arm, smoothing)
         u_exp.append(u)
-        K_all.append(K)
-        sig = {c: (e[c], estimate_noise(e[c])) for c in used}
-        n_seg = K // L
-        for s in range(n_seg):
-            k0 = s * L
-            t0 = t_start + k0 * h
-            drv = replay.make_drive(u[k0:k0 + L], None if tq is None else tq[k0:k0 + L], spline, t0, h, n)
-            seg_rows.append(dict(exp=ei, k0=k0, t0=t0, drive=drv, next=float(s + 1 < n_seg),
-                                 x0=_start_state(e, t0, spline, arm, n)))
-            o = {}
-            for c, (sg, sigma) in sig.items():
-                keep = (sg.t >= t0 - 1e-9) & (sg.t < t0 + L * h - 1e-9)
-                tt = sg.t[keep]
-                pos = (tt - t0) / h
-                step = np.clip(np.floor(pos + 1e-9).astype(int), 0, L - 1)
-                o[c] = (tt, step, pos - step, sg.y[keep], sigma)
-            obs_rows.append(o)
-
-    Kmax = max(K_all)
+        seg_rows += segs
+        obs_rows += obs
+    Kmax = max(len(u) for u in u_exp)
     u_pad = np.stack([np.concatenate([u, np.repeat(u[-1:], Kmax - len(u), 0)]) for u in u_exp])
-    chans = sorted({c for o in obs_rows for c in o})
-    obs, times, valid = {}, {}, {}
     S = len(seg_rows)
-    for c in chans:
-        width = next(o[c][3].shape[1] for o in obs_rows if c in o)
-        kr = 3 if c.split(".")[0] == "quat" else width
-        M = max(len(o[c][0]) if c in o else 0 for o in obs_rows)
-        M = max(PAD, -(-M // PAD) * PAD)
-        step, frac, y = np.zeros((S, M), int), np.zeros((S, M)), np.zeros((S, M, width))
-        wt, tm, ok = np.zeros((S, M, kr)), np.zeros((S, M)), np.zeros((S, M), bool)
-        if c.split(".")[0] == "quat":
-            y[..., 0] = 1.0
-        for s, o in enumerate(obs_rows):
-            if c not in o:
-                continue
-            tt, st, fr, yy, sigma = o[c]
-            m = len(tt)
-            step[s, :m], frac[s, :m], y[s, :m], tm[s, :m], ok[s, :m] = st, fr, yy, tt, True
-            wt[s, :m] = 1.0 / sigma
-        obs[c] = Obs(step=jnp.asarray(step), frac=jnp.asarray(frac), y=jnp.asarray(y), weight=jnp.asarray(wt))
-        times[c], valid[c] = tm, ok
+    obs, times, valid = _pack(obs_rows, S)
 
     stack = lambda key, i: np.stack([r["x0"][i] for r in seg_rows])
     x0 = State(p=jnp.asarray(stack("x0", 0)), quat=jnp.asarray(stack("x0", 1)), nu=jnp.asarray(stack("x0", 2)),
