@@ -141,7 +141,8 @@ def check_ardusub_bluerov2(ns, tmp_path):
     rep, plant = ns["rep"], ns["PLANT"]
     name, path = "bluerov2_station", ns["MISSIONS"]["bluerov2_station"]
     spec = DisturbanceSpec(**{k: DEFAULT[k]["value"] for k in DIST_KEYS if k in DEFAULT})
-    m = build(u.load_preset(plant["preset"]), load(path).scenario(jnp.float32), "ardusub", None, plant["duration"],
+    m = build(u.load_preset(plant["preset"]), load(path).scenario(jnp.float32), "ardusub", None,
+              ns["TUNE"].get("duration", plant["duration"]),
               jnp.float32, control_dt=plant["control_dt"], sensors=plant["sensors"])
     for which in ("initial", "tuned"):
         g = rep[f"{which}_gains"]
