@@ -167,6 +167,25 @@ def spec(model: Model, names, experiments=(), log_scale=False) -> Spec:
     return Spec(names, prior, lo, hi, log, off)
 
 
+def typical(model: Model, names) -> np.ndarray:
+    """A scale (P,) of each parameter, for multi-start perturbations: |prior| where it is not 0,
+    else by kind: damping 0.1 M_ii, W − B 1 % of W, r_b 1 cm, current 0.1 m/s, payload 1 % of
+    the vehicle mass, time constant 0.1 s, friction 1, gain 1."""
+    diag = np.asarray(rigid_diagonal(model)) + np.diag(np.asarray(model.vehicle.added_mass))
+    out = []
+    for name in names:
+        kind, sub, _ = _split(name)
+        x = abs(prior_value(model, name))
+        if x > 0:
+            out.append(x)
+        elif kind in ("damping_linear", "damping_quadratic", "added_mass"):
+            out.append(0.1 * diag[AXES.index(sub)])
+        else:
+            out.append({"buoyancy": 0.01 * float(model.vehicle.weight), "cob": 0.01, "current": 0.1,
+                        "payload": 0.01 * float(model.vehicle.mass), "time_constant": 0.1}.get(kind, 1.0))
+    return np.asarray(out, float)
+
+
 def _set(a, idx, value):
     return a.at[idx].set(jnp.asarray(value, a.dtype))
 

@@ -136,10 +136,11 @@ def multistart(pb: shooting.Problem, U0, **kw) -> Result:
 
 def starts(pb: shooting.Problem, n: int, seed=0, spread=0.3, typical=None):
     """(n, P) starts in u: the prior, then n − 1 perturbations: log-scale parameters × e^{±spread·N(0,1)},
-    linear ones + spread·typical·N(0,1) (typical (P,): scale of each; default max(|prior|, 1e-2))."""
+    linear ones + spread·typical·N(0,1) (typical (P,): scale of each; default `params.typical`)."""
+    from . import params
     spec = pb.spec()
     u0 = np.asarray(spec.to_u(jnp.asarray(pb.prior)))
-    typ = np.maximum(np.abs(np.asarray(pb.prior)), 1e-2) if typical is None else np.asarray(typical, float)
+    typ = params.typical(pb.model, pb.names) if typical is None else np.asarray(typical, float)
     rng = np.random.default_rng(seed)
     lo, hi = (np.asarray(b) for b in spec.u_bounds())
     out = [u0]
