@@ -6,6 +6,7 @@
     uvms montecarlo    one gain set under sampled uncertainty, controllers on the same draws
     uvms tune          gradient tuning under the stability condition: gains.toml, history, report
     uvms bench         plant throughput and compile time vs a NumPy + Pinocchio loop
+    uvms identify      the plant's parameters from recorded logs: model file, report, error bars
     uvms export-urdf   the model as URDF with hydrodynamic parameters
     uvms cache         the persistent compilation cache: info | clear
 
