@@ -24,8 +24,7 @@ DEFAULT_FREE = ("added_mass.u", "added_mass.v", "added_mass.w", "damping_quadrat
                 "damping_quadratic.w", "buoyancy")
 EXAMPLES = """Examples (from the repository root; synthetic logs first, then the fit):
   uvms simulate --model tests/models/phoenix_2link.toml --scenario S1 --duration 8 --out runs/id-logs
-  uvms identify --logs runs/id-logs/trajectory.npz --model tests/models/phoenix_2link.toml \\
-      --free added_mass.u,added_mass.w,damping_quadratic.w,buoyancy --segment 2 --out runs/id
+  uvms identify --logs runs/id-logs/trajectory.npz --model tests/models/phoenix_2link.toml --free added_mass.u,added_mass.w,damping_quadratic.w,buoyancy --segment 2 --out runs/id
   uvms simulate --model runs/id/identified.toml --scenario S1 --duration 8 --out runs/id-check
 
 Parameters: added_mass.u..r (lumped inertia M_RB + M_A per axis), damping_linear.u..r,
@@ -40,9 +39,10 @@ def add_parser(sub):
                        formatter_class=argparse.RawDescriptionHelpFormatter,
                        description=__doc__, epilog=EXAMPLES)
     common(e)
-    e.add_argument("--logs", nargs="+", default=None, metavar="MAP.toml|FILE",
-                   help="a map file naming every experiment's files, columns, units and frames, or one or "
-                        "more self-describing logs (.npz of uvms simulate, canonical wide .csv)")
+    e.add_argument("--logs", nargs="+", default=None, metavar="MAP|LOG",
+                   help="a map file (TOML) naming every experiment's files, columns, units and frames, or one "
+                        "or more self-describing logs (.npz of uvms simulate, canonical wide .csv); "
+                        "docs/formats.md#logs")
     e.add_argument("--data-root", default=None, help="where the map file's data files are (overrides its data_root)")
     e.add_argument("--free", default=None, metavar="A,B,...",
                    help=f"parameters to fit (default: {','.join(DEFAULT_FREE)})")
