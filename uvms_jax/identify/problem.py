@@ -230,7 +230,7 @@ def build(model, experiments, names, h=0.02, segment=2.0, arm="angles", smoothin
                  cont_weight=jnp.full(dc, 1.0 / cont_sigma), prior=jnp.asarray(spec.prior), log=jnp.asarray(spec.log),
                  offset=jnp.asarray(spec.offset), lower=jnp.asarray(spec.lower), upper=jnp.asarray(spec.upper),
                  free=jnp.ones(len(spec.names)), h=jnp.asarray(float(h)), names=spec.names,
-                 experiments=exp_names, arm=arm)
+                 experiments=exp_names, arm=arm, log_scale=bool(np.any(spec.log)))
     layout = Layout(times=times, valid=valid, seg_experiment=tuple(exp_names[r["exp"]] for r in seg_rows),
                     seg_t0=np.array([r["t0"] for r in seg_rows]), L=L, h=float(h))
     return pb, layout

@@ -80,6 +80,7 @@ class Problem:
     names: tuple = static(())
     experiments: tuple = static(())
     arm: str = static("angles")
+    log_scale: bool = static(False)
 
     @property
     def n_params(self) -> int:

@@ -108,7 +108,10 @@ def fit(pb: shooting.Problem, u0, loss="l2", k=1.345, max_iter=60, xtol=1e-12, f
         def damp(t):                      # raise λ until no log-scale parameter moves by > max_log_step
             lam, dz, i = t
             return 4.0 * lam, solve(4.0 * lam), i + 1
-        lam, dz, _ = jax.lax.while_loop(lambda t: too_big(t[1]) & (t[2] < 30), damp, (lam, solve(lam), 0))
+        if pb.log_scale:
+            lam, dz, _ = jax.lax.while_loop(lambda t: too_big(t[1]) & (t[2] < 30), damp, (lam, solve(lam), 0))
+        else:                             # no log-scale parameter: the plain step
+            dz = solve(lam)
         z_next = jnp.clip(z + dz, lo, hi)
         st = z_next - z
         pred = -(g @ st + 0.5 * st @ (N @ st))                    # predicted decrease
