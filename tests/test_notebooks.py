@@ -125,7 +125,7 @@ def check_ardusub_bluerov2(ns, tmp_path):
     """The ArduSub study's held-out losses (Sub defaults and tuned parameters, the station
     mission) are those of one ardusub mission per held-out seed (`config.job.build` with the
     mission file, 100 Hz, the sensors file; `sweeps.engine.mission.run`, not the tuning engine);
-    the Monte Carlo compared both parameter sets on the same draws; the exported .params file
+    the Monte Carlo ran both parameter sets on the same draws; the exported .params file
     reads back to the tuned parameters (float32)."""
     import jax
     import jax.numpy as jnp
@@ -155,8 +155,11 @@ def check_ardusub_bluerov2(ns, tmp_path):
             assert not bool(carry.diverged)
             losses.append(float(np.asarray(J, np.float64)[:6].sum()))
         np.testing.assert_allclose(rep["scenarios"][name][which]["loss"], np.mean(losses), **F32, err_msg=which)
-    samples = ns["mc"][name].samples
-    assert {r["gains"] for r in samples} == {"defaults", "tuned"} and len(samples) == 2 * ns["SAMPLES"]
+    by = ns["mc"][name]
+    assert set(by) == {"defaults", "tuned"} and all(len(r.samples) == ns["SAMPLES"] for r in by.values())
+    draws = [[{k: row[k] for k in list(row)[:list(row).index("J1")]} for row in by[g].samples]    # sample, drawn values
+             for g in ("defaults", "tuned")]
+    assert draws[0] == draws[1]                                                # the same draws for both sets
     exported = ardusub_values(read(ns["out"] / "tuned.params"))
     for k in ns["TUNE"]["free"]:
         assert np.float32(exported[k]) == np.float32(rep["tuned_gains"][k]), k
