@@ -19,7 +19,8 @@ MODEL = str(ROOT / "tests" / "models" / "phoenix_2link.toml")
 DESIGN = str(ROOT / "docs" / "examples" / "sweep_small.toml")
 EXAMPLES = ROOT / "docs" / "examples"
 KIND = {"model": "model", "hydro": "hydro", "gains": "gains", "design": "design", "uncertainty": "uncertainty",
-        "config": "tune", "sensors": "sensors", "mission": "mission"}     # dest of a file flag -> what it reads
+        "config": "tune", "sensors": "sensors", "mission": "mission", "params": "params",
+        "logs": "logs"}                                                   # dest of a file flag -> what it reads
 URDF = """<?xml version="1.0"?>
 <robot name="tiny" xmlns:uvms="https://github.com/uvms-jax/urdf-hydrodynamics">
   <link name="base_link"><inertial><mass value="10"/>

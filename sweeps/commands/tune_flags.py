@@ -92,7 +92,7 @@ def add_parser(sub):
 
 def _params_flags(t):
     """--export-params, --params-format, --firmware: the ardusub controller's parameter file out."""
-    t.add_argument("--export-params", default=None, metavar="FILE",
+    t.add_argument("--export-params", default=None, metavar="OUT.params",
                    help="also write the tuned gains of the ardusub controller as an ArduPilot parameter file "
                         "to load in QGroundControl or MAVProxy: only the tuned parameters, sorted, with a # "
                         "header (mission, loss, date); values outside ArduSub's declared ranges are warned about "

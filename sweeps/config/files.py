@@ -27,10 +27,13 @@ KINDS = {
     "tune": ("tune config (docs/formats.md#tune)", "--config", (), "config file"),
     "sensors": ("sensors file (docs/formats.md#sensors)", "--sensors", (), "sensors file"),
     "mission": ("mission file (docs/missions.md)", "--mission", (), "mission file"),
+    "params": ("ArduPilot parameter file (docs/formats.md#params)", "--params", (), "parameter file"),
+    "logs": ("log map file (docs/formats.md#logs)", "--logs", (), "map file"),
 }
 # the argparse dest of every flag that takes a file -> its kind (a --model ending in .urdf: "urdf")
 FLAG_KINDS = {"model": "model", "hydro": "hydro", "gains": "gains", "design": "design", "uncertainty": "uncertainty",
-              "config": "tune", "sensors": "sensors", "mission": "mission"}
+              "config": "tune", "sensors": "sensors", "mission": "mission", "params": "params", "logs": "logs"}
+TEXT_KINDS = ("params",)     # kinds that are not TOML (.params lines)
 # the kinds a file of each kind may look like (a side file has the model file's layout)
 ACCEPTS = {"hydro": ("model",)}
 _SCAN = 50                 # directory entries looked at for a "did you mean" suggestion
@@ -151,5 +154,7 @@ def check_inputs(args) -> None:
         if isinstance(path, str):
             if dest == "model" and path.endswith(".urdf"):
                 check_urdf(path)
+            elif kind in TEXT_KINDS:                    # not TOML: their own readers parse them
+                read_text(path, kind)
             else:
                 read_toml(path, kind)

@@ -112,17 +112,8 @@ def parse(text: str, path="<text>", where: str | None = None) -> ParamsFile:
 def read(path, flag: str = "--params") -> ParamsFile:
     """The ParamsFile at `path`; UsageError (one line, naming `flag` and the file) when it is
     missing, a directory, not text, holds no parameter, or has a bad line."""
-    p = Path(path)
-    if p.is_dir():
-        raise UsageError(f"{flag} {path}: is a directory, not a parameter file")
-    if not p.exists():
-        raise UsageError(f"{flag} {path}: no such parameter file")
-    try:
-        text = p.read_text(encoding="utf-8-sig")
-    except UnicodeDecodeError:
-        raise UsageError(f"{flag} {path}: not a text file (a .params file is NAME,VALUE lines)") from None
-    except OSError as e:
-        raise UsageError(f"{flag} {path}: cannot be read ({e.strerror or e})") from None
+    from .files import read_text
+    text = read_text(path, "params", flag).lstrip("\ufeff")      # a directory, missing, empty, binary: one line
     pf = parse(text, path, f"{flag} {path}")
     if not pf.values:
         raise UsageError(f"{flag} {path}: holds no parameters")

@@ -57,11 +57,8 @@ FORMATS = ("csv", "npz", "rosbag", "dataflash")
 SUFFIXES = {".csv": "csv", ".txt": "csv", ".tsv": "csv", ".npz": "npz", ".db3": "rosbag", ".mcap": "rosbag",
             ".bin": "dataflash"}
 FLAG = "--logs"
-# the map file as one of the project's input-file kinds (sweeps/config/files.py: the one reader
-# of input files; its messages name the flag and the kind)
-from ..config import files as _cfg_files  # noqa: E402
-
-_cfg_files.KINDS.setdefault("logs", ("log map file (docs/formats.md#logs)", FLAG, (), "map file"))
+# the map file is one of the project's input-file kinds ("logs" in sweeps/config/files.py: the
+# one reader of input files; its messages name the flag and the kind)
 
 
 def format_of(path: Path, given: str | None, where: str) -> str:
@@ -261,7 +258,8 @@ def read_map(map_path, data_root=None, n_joints=None, m_thrusters=None) -> list:
     when given, else to [logs] data_root (itself relative to the map file's folder), else to
     the map file's folder."""
     map_path = Path(map_path)
-    text = _cfg_files.read_text(map_path, "logs", FLAG)
+    from ..config.files import read_text as _read_text
+    text = _read_text(map_path, "logs", FLAG)
     import tomllib
     try:
         data = tomllib.loads(text)
