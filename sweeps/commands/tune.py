@@ -284,7 +284,9 @@ def _compile_step_early(cfg, missions, tuning, opt, data, theta0, m0, dtype) -> 
     theta = jnp.asarray(theta0, dtype)
     l_ref = jax.ShapeDtypeStruct((len(tuning.problems),), jnp.dtype(dtype))      # J0·w: known after the loss
     step_fn = programs.step(missions, tuning, opt, programs.opt_settings(cfg), cfg["mode"], cfg["checkpoint"])
-    step_fn.start(theta, opt.init(theta), data, jnp.asarray(cfg["weights"], dtype), l_ref, jnp.asarray(m0, dtype))
+    start = getattr(step_fn, "start", None)                     # a Prepared program (a stand-in may be a function)
+    if start is not None:
+        start(theta, opt.init(theta), data, jnp.asarray(cfg["weights"], dtype), l_ref, jnp.asarray(m0, dtype))
 
 
 def _rollouts_per_step(cfg, tuning) -> int:
