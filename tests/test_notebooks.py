@@ -170,8 +170,18 @@ CHECKS = {"quickstart.ipynb": check_quickstart, "sweep_and_montecarlo.ipynb": ch
           "ardusub_bluerov2.ipynb": check_ardusub_bluerov2}
 
 
+# Notebooks whose run is left out of the default test command: ardusub_bluerov2 compiles four
+# ArduSub programs of the BlueROV2 (tune, held-out, Monte Carlo, the check's own run) with the
+# cache off, 171 s on the shared 2-core machine, about a seventh of CI's 20-minute budget.
+# UVMS_SLOW_TESTS=1 runs them (python -m pytest tests/test_notebooks.py with it set).
+SLOW = {"ardusub_bluerov2.ipynb"}
+
+
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
 def test_notebook_runs(path, tmp_path, monkeypatch):
+    import os
+    if path.name in SLOW and os.environ.get("UVMS_SLOW_TESTS") != "1":
+        pytest.skip(f"{path.name}: a slow notebook (tests/test_notebooks.py SLOW); UVMS_SLOW_TESTS=1 runs it")
     matplotlib.use("Agg")
     monkeypatch.setenv("UVMS_NOTEBOOK_DURATION", "0.3")
     monkeypatch.chdir(tmp_path)

@@ -268,7 +268,7 @@ def controllers_of(args, known):
             text_e = str(e)
             raise UsageError(f"{flag} {text_e[len('--controller '):]}" if text_e.startswith("--controller ")
                              else f"{flag}: {text_e}") from None
-        if not entry.builtin:
+        if not entry.builtin or entry.name not in known:       # a user's, or a built-in beyond the paper's (ardusub)
             if entry.name in known or entry.name in refs:
                 raise UsageError(f"{flag}: the controller {c} is named {entry.name!r}, as another one; "
                                  "give it another Controller.name")

@@ -129,7 +129,8 @@ def _run(args, cfg, store) -> int:
     resolved.update(model=base.name, x64=bool(args.x64), parameters=param_columns(space.labels()),
                     model_uncertainty=sorted(draws0) if draws0 else [])
     store.resolved = resolved
-    job = describe("tune", args, base, {m.name: m for m in missions}, tune=resolved)
+    job = describe("tune", args, base, {m.name: m for m in missions}, tune=resolved,
+                   mission_file={"files": cfg["mission_files"], "content": cfg["mission_content"]} or None)
     print_or_go(job, args)
     _compile_step_early(cfg, missions, tuning, opt, data, theta0, m0, dtype)
     w = jnp.asarray(cfg["weights"], dtype)

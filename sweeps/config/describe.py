@@ -100,8 +100,12 @@ def describe(command: str, args, model, missions, **inputs) -> JobDescription:
         entries = {str(k): mission_entry(m) for k, m in missions.items()}
     else:
         entries = [mission_entry(m) for m in missions]
+    if "mission_file" in inputs:                  # given by the command (uvms tune: several, in its config)
+        mission_file = inputs.pop("mission_file")
+    else:
+        mission_file = mission_info(args) if getattr(args, "mission", None) else None
     data = {"command": command, "model": model_entry(args, model), "missions": entries,
-            "mission_file": mission_info(args) if getattr(args, "mission", None) else None,
+            "mission_file": mission_file,
             "precision": "float64" if getattr(args, "x64", False) else "float32", **inputs}
     return JobDescription(command, json.dumps(_clean(data), sort_keys=True, default=_plain))
 

@@ -156,5 +156,8 @@ def check_inputs(args) -> None:
                 check_urdf(path)
             elif kind in TEXT_KINDS:                    # not TOML: their own readers parse them
                 read_text(path, kind)
+            elif dest == "mission":                     # uvms tune takes several: A.toml,B.toml
+                for one in (p.strip() for p in path.split(",") if p.strip()):
+                    read_toml(one, kind)
             else:
                 read_toml(path, kind)
