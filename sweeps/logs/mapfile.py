@@ -258,15 +258,8 @@ def read_map(map_path, data_root=None, n_joints=None, m_thrusters=None) -> list:
     when given, else to [logs] data_root (itself relative to the map file's folder), else to
     the map file's folder."""
     map_path = Path(map_path)
-    from ..config.files import read_text as _read_text
-    text = _read_text(map_path, "logs", FLAG)
-    import tomllib
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise UsageError(f"{FLAG} {map_path}: malformed TOML ({e})") from None
-    if not data:
-        raise UsageError(f"{FLAG} {map_path}: holds only comments, not a log map file (docs/formats.md#logs)")
+    from ..config.files import read_toml
+    data = read_toml(map_path, "logs", FLAG)          # the one reader: missing, empty, malformed, another kind
     where = str(map_path)
     logs, files, signals, exps = parse(data, where)
     if data_root is not None:
