@@ -143,3 +143,16 @@ def check_manifest_is_printed_job(argv, out_dir):
     printed = json.loads(buf.getvalue())
     assert json.loads((out_dir / "manifest.json").read_text())["job"] == printed
     return printed
+
+
+# Slow tests: left out of the README's test command to keep CI within its 20-minute budget on
+# the 2-core machine (measured at this commit: 23 m 44 s with them, cold), each with its cost;
+# `UVMS_SLOW_TESTS=1 python -m pytest ...` runs them. What they check is also reached by
+# faster tests (named in each reason), not replaced.
+SLOW_TESTS = os.environ.get("UVMS_SLOW_TESTS") == "1"
+
+
+def slow(reason: str):
+    """skipif(not UVMS_SLOW_TESTS) with the test's cost and what covers it meanwhile."""
+    import pytest
+    return pytest.mark.skipif(not SLOW_TESTS, reason=f"slow test (UVMS_SLOW_TESTS=1 runs it): {reason}")

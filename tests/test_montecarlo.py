@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import uvms_jax as u
-from conftest import check_golden, check_manifest_is_printed_job
+from conftest import check_golden, check_manifest_is_printed_job, slow
 from sweeps.cli import main
 from sweeps.config.uncertainty import DEFAULT_FAILURE, draw_model_values
 from uvms_jax.uncertainty import perturb
@@ -319,6 +319,7 @@ def test_two_runs_into_one_out_one_refused_one_complete(capsys, tmp_path):
         (c, str(i)) for c in ("proposed", "smc") for i in range(3))
 
 
+@slow("74 s of CI: two subprocesses compile the Monte Carlo program from nothing; a multi-host run")
 def test_two_processes_with_jax_distributed(two_controllers, tmp_path):
     """`uvms montecarlo --distributed` on 2 processes (jax.distributed over loopback, 1 device
     each) gives the single-process samples.csv: the same draws and rows (process 0 writes

@@ -170,11 +170,13 @@ CHECKS = {"quickstart.ipynb": check_quickstart, "sweep_and_montecarlo.ipynb": ch
           "ardusub_bluerov2.ipynb": check_ardusub_bluerov2}
 
 
-# Notebooks whose run is left out of the default test command: ardusub_bluerov2 compiles four
-# ArduSub programs of the BlueROV2 (tune, held-out, Monte Carlo, the check's own run) with the
-# cache off, 171 s on the shared 2-core machine, about a seventh of CI's 20-minute budget.
-# UVMS_SLOW_TESTS=1 runs them (python -m pytest tests/test_notebooks.py with it set).
-SLOW = {"ardusub_bluerov2.ipynb"}
+# Notebooks whose run is left out of the default test command (conftest.SLOW_TESTS; CI's
+# 20-minute budget): ardusub_bluerov2 compiles four ArduSub programs of the BlueROV2 (171 s on
+# the shared 2-core machine), realistic_plant its tuning and Monte Carlo of the realistic plant
+# (244 s in CI), sweep_and_montecarlo its sweep and Monte Carlo (73 s; the sweep and Monte Carlo
+# programs are checked by test_sweep.py and test_montecarlo.py). quickstart and tune_s2 run.
+# UVMS_SLOW_TESTS=1 runs them all.
+SLOW = {"ardusub_bluerov2.ipynb", "realistic_plant.ipynb", "sweep_and_montecarlo.ipynb"}
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])

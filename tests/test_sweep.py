@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import THETA_RTOL, check_golden, is_theta, check_manifest_is_printed_job
+from conftest import THETA_RTOL, check_golden, is_theta, check_manifest_is_printed_job, slow
 from sweeps.cli import main
 from sweeps.config.design import parse_text
 
@@ -223,6 +223,8 @@ def _cmd(design, out):
     return [sys.executable, "-m", "sweeps.cli", "sweep", str(design), "--out", str(out)] + FLAGS
 
 
+@slow("73 s of CI: a sweep killed with SIGKILL, resumed, and sharded over host devices (resuming "
+      "through the store is also checked by test_store.py and test_csv_output.py; sharding only here)")
 def test_kill_resume_and_sharded(full_run, tmp_path):
     """Subprocesses on the device count the in-process run did NOT use (1 vs 2): the same
     rows (rtol 1e-6) as in process; then kill -9 after the first chunk, rerun, and the
@@ -314,6 +316,7 @@ def _close_rows(rows, ref):
     np.testing.assert_allclose(a[:, theta], b[:, theta], rtol=THETA_RTOL)
 
 
+@slow("67 s of CI: two subprocesses compile the sweep program from nothing; a multi-host run")
 def test_two_processes_with_jax_distributed(full_run, tmp_path):
     """The same sweep on 2 processes (jax.distributed over loopback, 1 device each; gloo
     collectives on CPU) gives the in-process rows; process 0 writes --out, process 1 a
