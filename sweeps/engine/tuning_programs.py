@@ -57,12 +57,20 @@ class Prepared:
         """Compile for these arguments (arrays or jax.ShapeDtypeStruct) in a background thread;
         returns at once. A later call with arguments of these shapes waits for it."""
         import concurrent.futures
+        import threading
         key = _avals(args)
         if key in self._compiled or key in self._pending:
             return
-        pool = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="uvms-compile")
-        self._pending[key] = pool.submit(lambda: self.jitted.lower(*args).compile())
-        pool.shutdown(wait=False)
+        fut = concurrent.futures.Future()
+
+        def work():
+            try:
+                fut.set_result(self.jitted.lower(*args).compile())
+            except BaseException as e:          # handed to the call that waits for it
+                fut.set_exception(e)
+        # a daemon thread: a command that stops on an error before its first step exits at once
+        threading.Thread(target=work, name="uvms-compile", daemon=True).start()
+        self._pending[key] = fut
 
     def compiled(self, *args):
         """The executable for these arguments (compiled now, or the background compile's)."""
