@@ -2,9 +2,13 @@
 
 `page()` is the page's markdown: for `uvms` and for every command of
 `sweeps.commands.REGISTRY` (and any nested subcommand), what `uvms COMMAND --help` prints,
-at a fixed width. The site builds it at build time (docs/_hooks/mkdocs_hooks.py), so it
-cannot fall behind the parser; tests/test_docs.py checks that every option string of every
-command is on it. Run this file to print the page: `python docs/_hooks/cli_reference.py`.
+at a fixed width. The page is committed (it reads in the repository as well as on the
+site); after changing a flag or a help text, regenerate it:
+
+    python docs/_hooks/cli_reference.py > docs/reference/cli.md
+
+tests/test_docs.py checks that the committed page is what this gives and that every option
+string of every command is on it; the site's build (docs/_hooks/mkdocs_hooks.py) warns too.
 """
 
 from __future__ import annotations
@@ -14,13 +18,16 @@ import contextlib
 import os
 
 WIDTH = 100          # the help texts' wrapping width on the page (COLUMNS)
+REGENERATE = "python docs/_hooks/cli_reference.py > docs/reference/cli.md"
 
 INTRO = """\
 # Command line
 
 Every flag of every command, as `uvms COMMAND --help` prints it. This page is generated
-from the parser itself (`sweeps/cli.py`, one subparser per module of `sweeps/commands/`)
-each time the site is built, so it lists exactly the flags the installed code accepts.
+from the parser itself (`sweeps/cli.py`, one subparser per module of `sweeps/commands/`) by
+`docs/_hooks/cli_reference.py`; a test fails when a flag is missing from it or the page is
+not what the parser gives (regenerate: `python docs/_hooks/cli_reference.py >
+docs/reference/cli.md`).
 
 Flags shared by the mission commands: `--preset` (`phoenix_smart3s` default,
 `romeo_maris`, `bluerov2_heavy_alpha5`), `--model FILE` (a TOML model in the preset
@@ -108,4 +115,6 @@ def page(width: int = WIDTH) -> str:
 
 
 if __name__ == "__main__":
-    print(page())
+    import sys
+    sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parents[2]))   # the repository root
+    sys.stdout.write(page())

@@ -4,14 +4,17 @@
   mkdocs-jupyter with its saved outputs (execute: false). The notebooks stay in notebooks/
   (nothing is copied into docs/); the nav's Tutorials section lists them in order with
   their titles, and a notebook it does not list yet is added at the end of that section.
-* The command-line reference, reference/cli.md: generated from the `uvms` parser
-  (docs/_hooks/cli_reference.py) at every build, so it lists the flags the code has.
+* The command-line reference, docs/reference/cli.md, is generated from the `uvms` parser
+  (docs/_hooks/cli_reference.py) and committed, so that it reads in the repository too; a
+  build whose page differs from the parser's warns (and `mkdocs build --strict` fails) with
+  the command that regenerates it (tests/test_docs.py checks the same).
 """
 
 from __future__ import annotations
 
 import importlib.util
 import json
+import logging
 from pathlib import Path
 
 from mkdocs.plugins import event_priority
@@ -22,6 +25,7 @@ NOTEBOOKS = ROOT / "notebooks"
 TUTORIALS = "tutorials"          # the nav section's pages: tutorials/NAME.ipynb
 TUTORIALS_TITLE = "Tutorials"    # the nav section that holds them
 CLI_PAGE = "reference/cli.md"
+log = logging.getLogger("mkdocs.hooks.uvms")
 
 
 def _cli_reference():
@@ -75,5 +79,12 @@ def on_files(files, config):
         uri = f"{TUTORIALS}/{nb.name}"
         if files.get_file_from_path(uri) is None:
             files.append(File.generated(config, uri, abs_src_path=str(nb)))
-    files.append(File.generated(config, CLI_PAGE, content=_cli_reference().page()))
     return files
+
+
+def on_pre_build(config):
+    ref = _cli_reference()
+    page = Path(config.docs_dir) / CLI_PAGE
+    if not page.is_file() or page.read_text() != ref.page():
+        log.warning(f"docs/{CLI_PAGE} is not what the parser gives: regenerate it with "
+                    f"'{ref.REGENERATE}'")

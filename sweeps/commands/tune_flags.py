@@ -46,7 +46,7 @@ def add_parser(sub):
                    help="learning rate in log-gain space (default 0.1: about 10 %% per step; on S2, "
                         "0.2 reaches the default's final loss in 21 steps instead of 60, 0.3 passes "
                         "CMA-ES's loss in 8 steps instead of 18 but ends higher unless --adjoint-clip "
-                        "bounds the adjoint: README, 'Tuners on the clock')")
+                        "bounds the adjoint: docs/howto/tune.md, 'Tuners on the clock')")
     t.add_argument("--optimizer", default=None, help="adam (default) | sgd")
     t.add_argument("--schedule", default=None, help="cosine (default, to lr/10) | exponential | constant")
     t.add_argument("--clip", type=float, default=None, help="gradient global-norm clip (default 1)")
@@ -120,7 +120,7 @@ def _gradient_flags(t):
                         "where it acts the step follows a biased gradient. A lane's adjoint starts from the "
                         "loss's cotangent (1/seeds of one seed's): on S2 with 8 seeds, 100 acts only where "
                         "the loop expands, and --lr 0.3 --adjoint-clip 100 ends lower than the defaults "
-                        "(default: off, the exact gradient; README, 'Tuners on the clock')")
+                        "(default: off, the exact gradient; docs/howto/tune.md, 'Tuners on the clock')")
 
 
 def _multistart_flags(t):
