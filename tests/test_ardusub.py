@@ -14,6 +14,7 @@ GOLDEN_TOL; the one closed loop (a heave-only point mass, no model compile) is o
 """
 
 import math
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -25,6 +26,9 @@ from uvms_jax import spatial as sp
 from uvms_jax.controllers import Facts, Measurement, Reference, ardusub
 from uvms_jax.controllers.ardusub import ac_pid, attitude, control, mixer, params, t200
 
+from conftest import slow
+
+ROOT = Path(__file__).resolve().parent.parent
 GOLDEN_TOL = 1e-12          # float64 against values computed by hand: rounding only
 
 
@@ -439,3 +443,24 @@ def test_smooth_variant_is_close_to_the_exact_one():
     m, r = _meas(), _ref([0.0, 0.0, 2.0])
     _, s = c.step(g, c.init(g, None, m, r), None, m, r, 0.0025)
     assert abs(float(s["throttle_in"]) - 0.493746875) < 1e-3
+
+
+# --- the whole vehicle: ArduSub's defaults on the BlueROV2 Heavy + Alpha 5 ---------------------
+
+@slow("~80 s of CI: two uvms simulate runs of the BlueROV2 + Alpha 5 at 400 Hz (two compiles); the "
+      "depth loop's steady state is checked meanwhile by test_depth_loop_with_and_without_integrator")
+def test_default_parameters_settle_a_depth_and_a_lateral_step(tmp_path, monkeypatch):
+    """With the Sub defaults, a 1 m depth step and a 2 m lateral step (the mission files
+    docs/examples/missions/bluerov2_{depth,lateral}_step.toml, 400 Hz) settle to 2 % within the
+    20 s run without any thruster pinned at its limit (benchmarks/ardusub_steps.py, whose
+    figures the closing note of issue 29 quotes: measured 9.4 s and 15.6 s, 0.0 % at a limit)."""
+    import importlib.util
+    monkeypatch.setenv("UVMS_NO_CACHE", "1")                 # the children leave the user's cache alone
+    spec = importlib.util.spec_from_file_location("ardusub_steps", ROOT / "benchmarks" / "ardusub_steps.py")
+    steps = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(steps)
+    for name in steps.STEPS:
+        r = steps.run_step(name, tmp_path)
+        assert r["settled"] and not r["diverged"], r
+        assert r["settle_2pct_s"] < 20.0 and abs(r["final_error_m"]) < 0.02 * r["size_m"], r
+        assert r["worst_thruster_at_limit"] <= steps.PINNED, r
