@@ -34,6 +34,12 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+
+
+def _rel(path) -> str:
+    """A path as the results file records it: relative to the repository when inside it."""
+    p = Path(path).resolve()
+    return str(p.relative_to(ROOT)) if p.is_relative_to(ROOT) else str(path)
 NOTEBOOK = ROOT / "notebooks" / "ardusub_bluerov2.ipynb"
 
 
@@ -98,7 +104,7 @@ def main():
         os.environ.pop("UVMS_NOTEBOOK_DURATION", None)
     t0 = time.perf_counter()
     ns, walls = execute(a.notebook.resolve(), not a.no_save)
-    res = {"study": "ardusub_bluerov2", "notebook": str(a.notebook), "cpu_count": os.cpu_count(),
+    res = {"study": "ardusub_bluerov2", "notebook": _rel(a.notebook), "cpu_count": os.cpu_count(),
            "wall_s": time.perf_counter() - t0, "cell_wall_s": walls, **ns["RESULTS"]}
     a.out.parent.mkdir(parents=True, exist_ok=True)
     a.out.write_text(json.dumps(res, indent=2) + "\n")

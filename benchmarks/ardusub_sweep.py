@@ -48,6 +48,12 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+
+
+def _rel(path) -> str:
+    """A path as the results file records it: relative to the repository when inside it."""
+    p = Path(path).resolve()
+    return str(p.relative_to(ROOT)) if p.is_relative_to(ROOT) else str(path)
 sys.path.insert(0, str(ROOT))
 
 PRESET = "bluerov2_heavy_alpha5"
@@ -72,7 +78,7 @@ def _mission(model, controller, a, dtype):
     from sweeps.config.mission import load
     scn = load(a.mission).scenario(dtype)
     return build(model, scn, controller, None, a.duration, dtype, control_dt=a.control_dt, substeps=a.substeps,
-                 sensors=None if a.sensors is None else str(a.sensors))
+                 sensors=None if a.sensors is None else _rel(a.sensors))
 
 
 def _table(mission, columns, sets, rng):
