@@ -1,7 +1,7 @@
 # The documentation site: `pip install -e '.[docs]'`, then `mkdocs serve` (read it at the
 # address it prints) or `mkdocs build --strict` (CI: .ci/run). Pages are docs/**/*.md; the
 # tutorials are notebooks/*.ipynb as saved (not executed), added by docs/_hooks/mkdocs_hooks.py;
-# docs/reference/cli.md is generated from the `uvms` parser (docs/_hooks/cli_reference.py).
+# reference/cli.md is generated from the `uvms` parser at every build (docs/_hooks/cli_reference.py).
 site_name: uvms-jax
 site_description: A JAX batch simulator of underwater vehicle-manipulator systems for tuning controller gains
 docs_dir: docs

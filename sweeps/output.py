@@ -1,4 +1,4 @@
-"""Output directories: manifest.json (command, config, versions, device) and JSON helpers."""
+"""Output directories: manifest.json (command, version, config, versions, device) and JSON helpers."""
 
 from __future__ import annotations
 
@@ -77,10 +77,16 @@ def plant_info(mission) -> dict:
             "sensors": as_plain(mission.sensors, float(scn.dt))}
 
 
+def version() -> str:
+    """uvms-jax's version (`uvms --version`; the "version" key of every manifest)."""
+    import uvms_jax
+    return uvms_jax.__version__
+
+
 def run_info(args) -> dict:
-    """The parts of every manifest after the command: config (the parsed flags), versions,
-    device and time."""
-    return {"config": dict(vars(args)), "versions": versions(), "device": device(),
+    """The parts of every manifest after the command: version (uvms-jax's), config (the parsed
+    flags), versions (of every package that matters), device and time."""
+    return {"version": version(), "config": dict(vars(args)), "versions": versions(), "device": device(),
             "time": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
 
 

@@ -2,13 +2,10 @@
 
 `page()` is the page's markdown: for `uvms` and for every command of
 `sweeps.commands.REGISTRY` (and any nested subcommand), what `uvms COMMAND --help` prints,
-at a fixed width. The page is committed (it reads in the repository as well as on the
-site); after changing a flag or a help text, regenerate it:
-
-    python docs/_hooks/cli_reference.py > docs/reference/cli.md
-
-tests/test_docs.py checks that the committed page is what this gives and that every option
-string of every command is on it; the site's build (docs/_hooks/mkdocs_hooks.py) warns too.
+at a fixed width. The site's build makes the page from it every time
+(docs/_hooks/mkdocs_hooks.py: it is not a file in the repository, so it cannot fall behind the
+parser), and tests/test_docs.py checks that every option string of every command is on it.
+`python docs/_hooks/cli_reference.py` prints it.
 """
 
 from __future__ import annotations
@@ -18,16 +15,14 @@ import contextlib
 import os
 
 WIDTH = 100          # the help texts' wrapping width on the page (COLUMNS)
-REGENERATE = "python docs/_hooks/cli_reference.py > docs/reference/cli.md"
 
 INTRO = """\
 # Command line
 
 Every flag of every command, as `uvms COMMAND --help` prints it. This page is generated
 from the parser itself (`sweeps/cli.py`, one subparser per module of `sweeps/commands/`) by
-`docs/_hooks/cli_reference.py`; a test fails when a flag is missing from it or the page is
-not what the parser gives (regenerate: `python docs/_hooks/cli_reference.py >
-docs/reference/cli.md`).
+`docs/_hooks/cli_reference.py` each time the site is built, so it lists exactly the flags the
+code accepts (a test fails if a flag is missing from it).
 
 Flags shared by the mission commands: `--preset` (`phoenix_smart3s` default,
 `romeo_maris`, `bluerov2_heavy_alpha5`), `--model FILE` (a TOML model in the preset
@@ -88,8 +83,12 @@ def option_strings(parser: argparse.ArgumentParser) -> list:
             continue
         if a.option_strings:
             out += list(a.option_strings)
+        elif a.metavar is not None:
+            out.append(str(a.metavar))
+        elif a.choices:                      # argparse shows {a,b} for a positional with choices
+            out.append("{" + ",".join(map(str, a.choices)) + "}")
         else:
-            out.append(str(a.metavar or a.dest))
+            out.append(a.dest)
     return out
 
 

@@ -4,17 +4,18 @@
   mkdocs-jupyter with its saved outputs (execute: false). The notebooks stay in notebooks/
   (nothing is copied into docs/); the nav's Tutorials section lists them in order with
   their titles, and a notebook it does not list yet is added at the end of that section.
-* The command-line reference, docs/reference/cli.md, is generated from the `uvms` parser
-  (docs/_hooks/cli_reference.py) and committed, so that it reads in the repository too; a
-  build whose page differs from the parser's warns (and `mkdocs build --strict` fails) with
-  the command that regenerates it (tests/test_docs.py checks the same).
+* A page added under docs/howto/, docs/explanation/, docs/reference/ or docs/tutorials/ that
+  the nav does not list yet is added at the end of its section (list it in mkdocs.yml to
+  give it its place and title).
+* The command-line reference, reference/cli.md: generated from the `uvms` parser
+  (docs/_hooks/cli_reference.py) at every build, so it cannot fall behind the flags (a flag
+  added to a command is on the page at the next build; nothing to regenerate or commit).
 """
 
 from __future__ import annotations
 
 import importlib.util
 import json
-import logging
 from pathlib import Path
 
 from mkdocs.plugins import event_priority
@@ -24,8 +25,9 @@ ROOT = Path(__file__).resolve().parents[2]
 NOTEBOOKS = ROOT / "notebooks"
 TUTORIALS = "tutorials"          # the nav section's pages: tutorials/NAME.ipynb
 TUTORIALS_TITLE = "Tutorials"    # the nav section that holds them
+SECTIONS = {"tutorials": TUTORIALS_TITLE, "howto": "How-to guides", "explanation": "Explanation",
+            "reference": "Reference"}    # docs/DIR/*.md -> the nav section it belongs to
 CLI_PAGE = "reference/cli.md"
-log = logging.getLogger("mkdocs.hooks.uvms")
 
 
 def _cli_reference():
@@ -62,14 +64,28 @@ def _uris(entries) -> set:
 
 
 def on_config(config):
-    """Every notebook in the Tutorials section of the nav (the listed ones keep their place)."""
+    """Every notebook in the Tutorials section of the nav, and every page of docs/DIR/ in the
+    section of DIR (SECTIONS); those the nav lists keep their place."""
+    docs = Path(config.docs_dir)
     for section in config.nav or []:
-        if isinstance(section, dict) and TUTORIALS_TITLE in section:
-            listed = _uris(section[TUTORIALS_TITLE])
+        if not isinstance(section, dict):
+            continue
+        (title, entries), = section.items()
+        if not isinstance(entries, list):
+            continue
+        listed = _uris(entries)
+        for d, t in SECTIONS.items():
+            if t != title:
+                continue
+            for page in sorted((docs / d).glob("*.md")):
+                uri = f"{d}/{page.name}"
+                if uri not in listed and uri != CLI_PAGE:
+                    entries.append(uri)
+        if title == TUTORIALS_TITLE:
             for nb in notebooks():
                 uri = f"{TUTORIALS}/{nb.name}"
                 if uri not in listed:
-                    section[TUTORIALS_TITLE].append({_title(nb): uri})
+                    entries.append({_title(nb): uri})
     return config
 
 
@@ -79,12 +95,19 @@ def on_files(files, config):
         uri = f"{TUTORIALS}/{nb.name}"
         if files.get_file_from_path(uri) is None:
             files.append(File.generated(config, uri, abs_src_path=str(nb)))
+    stale = files.get_file_from_path(CLI_PAGE)          # a copy printed into docs/: the parser wins
+    if stale is not None:
+        files.remove(stale)
+    files.append(File.generated(config, CLI_PAGE, content=_cli_reference().page()))
     return files
 
 
-def on_pre_build(config):
-    ref = _cli_reference()
-    page = Path(config.docs_dir) / CLI_PAGE
-    if not page.is_file() or page.read_text() != ref.page():
-        log.warning(f"docs/{CLI_PAGE} is not what the parser gives: regenerate it with "
-                    f"'{ref.REGENERATE}'")
+def on_nav(nav, config, files):
+    """mkdocs-jupyter wraps each notebook's File (its NotebookFile), and the wrapper finds its
+    source through the docs directory, where these notebooks are not: give it the real path."""
+    paths = {f"{TUTORIALS}/{nb.name}": str(nb) for nb in notebooks()}
+    for f in files:
+        if f.src_uri in paths and f.abs_src_path != paths[f.src_uri]:
+            f.abs_src_path = paths[f.src_uri]
+    return nav
+
