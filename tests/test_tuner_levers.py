@@ -62,12 +62,13 @@ def test_a_program_compiled_in_the_background_gives_the_jitted_results():
     jitted = jax.jit(f)
     prog = Prepared(jax.jit(f))
     theta, state, w = jnp.linspace(0.0, 1.0, 5), {"n": jnp.zeros((), jnp.int32)}, jnp.asarray(0.7)
+    assert not prog.ready(theta, state, w)                        # nothing started
     prog.start(jax.ShapeDtypeStruct(theta.shape, theta.dtype), {"n": jax.ShapeDtypeStruct((), jnp.int32)},
                jax.ShapeDtypeStruct((), w.dtype, weak_type=w.weak_type))
     prog.start(theta, state, w)                                   # the same shapes: already under way
     assert len(prog._pending) == 1
     a, b = prog(theta, state, w), jitted(theta, state, w)
     assert np.asarray(a[0]).tobytes() == np.asarray(b[0]).tobytes() and int(a[1]["n"]) == 1
-    assert len(prog._compiled) == 1 and not prog._pending
+    assert len(prog._compiled) == 1 and not prog._pending and prog.ready(theta, state, w)
     other = prog(jnp.linspace(0.0, 1.0, 7), state, w)             # another shape: compiled on the call
     assert other[0].shape == (7,) and len(prog._compiled) == 2

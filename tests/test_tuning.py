@@ -393,6 +393,36 @@ def test_line_search_moves_only_where_the_loss_falls(cli_problem):
             assert b["loss"] == pytest.approx(a["loss"], rel=1e-12)
 
 
+def test_cli_presearch_starts_the_descent_from_its_best_point(capsys, tmp_path):
+    """--presearch 2 (the CLI tests' problem; --population 4: the baselines' population program,
+    so nothing new compiles): two CMA-ES generations of 4 candidates before the descent, in the
+    manifest; the descent's first row is at the point found when it beat the start (else at the
+    start); history.csv's and report.json's rollouts count the presearch's 2 x 4 x 2; and the
+    same command again (a fresh --out, float64, the same seeds) gives the same gains bit for bit
+    (the background compile changes when the step is ready, not what it computes)."""
+    argv = ["tune", "--model", MODEL, "--duration", "0.2", "--seeds", "2", "--steps", "3", "--holdout", "3",
+            "--mode", "forward", "--free", "K_s,K_lambda", "--tie", "identity", "--x64",
+            "--presearch", "2", "--population", "4"]
+    outs = [tmp_path / "p1", tmp_path / "p2"]
+    for out in outs:
+        rc, so, err = run_cli(capsys, *argv, "--out", str(out))
+        assert rc == 0, err
+    assert "presearch: 2 generations, 16 rollouts" in so
+    pre = json.loads((outs[0] / "manifest.json").read_text())["presearch"]
+    assert pre["generations"] == 2 and pre["rollouts"] == 2 * 4 * 2 and pre["loss"] <= pre["start_loss"]
+    with open(outs[0] / "history.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r["rollouts"]) for r in rows] == [16 + (k + 1) * 2 for k in range(3)]
+    assert json.loads((outs[0] / "report.json").read_text())["rollouts"] == 16 + 3 * 2
+    start = [float(rows[0]["K_s"]), float(rows[0]["K_lambda"])]
+    if pre["improved"]:
+        assert float(rows[0]["loss"]) == pytest.approx(pre["loss"], rel=1e-9)
+    else:
+        assert float(rows[0]["loss"]) == pytest.approx(pre["start_loss"], rel=1e-9)
+    assert all(np.isfinite(start))
+    assert (outs[0] / "gains.toml").read_bytes() == (outs[1] / "gains.toml").read_bytes()
+
+
 def test_cli_multistart(capsys, tmp_path):
     """--starts 3: starts.csv has every start's row per step, history.csv the lowest of them,
     gains.toml the best start's best gains, and the rollouts count every start."""
@@ -468,6 +498,9 @@ def test_tuning_programs_are_shared_by_structure_only():
     (["--pareto", "1"], "--pareto must be 0"),
     (["--seeds", "0"], "--seeds must be a positive integer"),
     (["--population", "2"], "--population must be at least 4"),
+    (["--presearch", "-1"], "--presearch must be auto or a number of generations >= 0"),
+    (["--presearch", "soon"], "--presearch must be auto or a number of generations >= 0"),
+    (["--presearch", "2", "--starts", "2"], "--presearch runs before one descent"),
     (["--checkpoint", "-1"], "--checkpoint must be an integer from 0 to 8"),
     (["--starts", "0"], "--starts must be a positive integer"),
     (["--start-spread", "-1"], "--start-spread must be a positive number"),

@@ -132,7 +132,7 @@ def _run(args, cfg, store) -> int:
     job = describe("tune", args, base, {m.name: m for m in missions}, tune=resolved,
                    mission_file={"files": cfg["mission_files"], "content": cfg["mission_content"]} or None)
     print_or_go(job, args)
-    _compile_step_early(cfg, missions, tuning, opt, data, theta0, m0, dtype)
+    step_ready = _compile_step_early(cfg, missions, tuning, opt, data, theta0, m0, dtype)
     w = jnp.asarray(cfg["weights"], dtype)
     with Progress(say).phase("compiling the tuning loss and evaluating the starting gains", cache_hint()):
         _, aux0 = programs.loss(missions, tuning)(jnp.asarray(theta0, dtype), data, w,
@@ -154,9 +154,13 @@ def _run(args, cfg, store) -> int:
                       job)
     manifest = {"job": job.as_dict(), **model_info(args, base), **plant_info(missions[0]), **run_info(args),
                 "complete": False}
-    starts = space.starts(cfg["starts"], cfg["start_spread"], cfg["seed"]) if cfg["starts"] > 1 else theta0
+    pre = _presearch(store, cfg, missions, tuning, data, theta0, l_ref, m0, dtype, say, step_ready)
+    manifest["presearch"] = pre
+    starts = space.starts(cfg["starts"], cfg["start_spread"], cfg["seed"]) if cfg["starts"] > 1 else (
+        np.asarray(pre["theta"]) if pre and pre["improved"] else theta0)
+    rollouts0 = pre["rollouts"] if pre else 0
     history, stopped, loop_s = _loop(store, cfg, missions, tuning, opt, data, starts, l_ref, m0, dtype, say,
-                                     manifest)
+                                     manifest, rollouts0)
     per_eval = _rollouts_per_step(cfg, tuning)                                 # rollouts per step
     state_path = out / "checkpoint.npz"
     best_theta = _best_from(state_path) if state_path.exists() else theta0     # best loss seen, not the last
@@ -165,7 +169,7 @@ def _run(args, cfg, store) -> int:
     from .tune_report import final_report, plot_history
     plot_history(out, history, certified)
     report = final_report(cfg, tuning, missions, holdout, start, tuned, objective, out, say, given=given,
-                          rollouts=len(history) * per_eval, loop_s=loop_s, t_start=t_all,
+                          rollouts=len(history) * per_eval + rollouts0, loop_s=loop_s, t_start=t_all,
                           steps=len(history), stopped=stopped)
     if cfg["baselines"]:
         from .tune_report import run_baselines
@@ -182,10 +186,10 @@ def _run(args, cfg, store) -> int:
     return 0
 
 
-def _loop(store, cfg, missions, tuning, opt, data, theta0, l_ref, m0, dtype, say, manifest):
+def _loop(store, cfg, missions, tuning, opt, data, theta0, l_ref, m0, dtype, say, manifest, rollouts0=0):
     """The gradient loop from θ0 (P,) or K starts (K, P), with history.csv (and starts.csv)
     appended per step through the store, resumed from checkpoint.npz; returns (history rows,
-    {"reason", "message"}, loop seconds)."""
+    {"reason", "message"}, loop seconds). rollouts0: spent before the loop (--presearch)."""
     from tuning import gradient
     from ..columns import TUNE_UNITS, write_units
     from ..engine import tuning_programs as programs
@@ -225,7 +229,7 @@ def _loop(store, cfg, missions, tuning, opt, data, theta0, l_ref, m0, dtype, say
         J = best["J"].mean(0) if len(tuning.problems) == 1 else best["J"].sum(0)
         row = ([rec["step"], best["loss"], best["tracking"], best["penalty"]] + list(J) + list(best["margins"])
                + [int(np.sum(best["diverged"])), best["grad_norm"], best["skipped"], rec["time_s"],
-                  (rec["step"] + 1) * per_step] + ([rec["alpha"]] if "alpha" in rec else [])
+                  (rec["step"] + 1) * per_step + rollouts0] + ([rec["alpha"]] if "alpha" in rec else [])
                + _param_values(space, best["theta"]))
         if K > 1:
             store.append("starts.csv", [[rec["step"], k, r["loss"], r["tracking"], r["penalty"],
@@ -272,13 +276,14 @@ def _best_from(state_path):
     return theta if theta.ndim == 1 else theta[int(np.argmin(np.nan_to_num(loss, nan=np.inf)))]
 
 
-def _compile_step_early(cfg, missions, tuning, opt, data, theta0, m0, dtype) -> None:
+def _compile_step_early(cfg, missions, tuning, opt, data, theta0, m0, dtype):
     """Start compiling the gradient step in a background thread (`tuning_programs.Prepared`),
     for the arguments `gradient.run` will give it, while the starting loss compiles and runs:
     the two compiles share the machine's cores instead of following each other. One start only
-    (the multi-start program keeps its compile at the first step)."""
+    (the multi-start program keeps its compile at the first step). Returns a function that
+    says whether that compile is done (None where nothing was started)."""
     if cfg["starts"] > 1 or cfg["pareto"]:
-        return
+        return None
     import jax
     import jax.numpy as jnp
     from ..engine import tuning_programs as programs
@@ -286,8 +291,40 @@ def _compile_step_early(cfg, missions, tuning, opt, data, theta0, m0, dtype) -> 
     l_ref = jax.ShapeDtypeStruct((len(tuning.problems),), jnp.dtype(dtype))      # J0·w: known after the loss
     step_fn = programs.step(missions, tuning, opt, programs.opt_settings(cfg), cfg["mode"], cfg["checkpoint"])
     start = getattr(step_fn, "start", None)                     # a Prepared program (a stand-in may be a function)
-    if start is not None:
-        start(theta, opt.init(theta), data, jnp.asarray(cfg["weights"], dtype), l_ref, jnp.asarray(m0, dtype))
+    if start is None:
+        return None
+    example = (theta, opt.init(theta), data, jnp.asarray(cfg["weights"], dtype), l_ref, jnp.asarray(m0, dtype))
+    start(*example)
+    return lambda: step_fn.ready(*example)
+
+
+def _presearch(store, cfg, missions, tuning, data, theta0, l_ref, m0, dtype, say, step_ready):
+    """--presearch: CMA-ES generations with the batched forward loss while the gradient step
+    compiles (`tuning.presearch`); its record (theta, loss, improved, generations, rollouts,
+    time_s), kept in the manifest. None when off; on resume, the record of the interrupted run
+    (its descent's state is in checkpoint.npz)."""
+    if not cfg["presearch"]:
+        return None
+    if store.previous is not None and (store.path / "checkpoint.npz").exists() and store.same_run() \
+            and not store.previous.get("complete") and store.previous.get("presearch"):
+        return store.previous["presearch"]
+    import jax.numpy as jnp
+    from tuning.presearch import presearch
+    from ..config.tune import PRESEARCH_AUTO_CAP
+    from ..engine import tuning_programs as programs
+    from ..progress import Progress, cache_hint
+    w, lr, m = jnp.asarray(cfg["weights"], dtype), jnp.asarray(l_ref, dtype), jnp.asarray(m0, dtype)
+    auto = cfg["presearch"] == "auto"
+    L0 = float(programs.loss(missions, tuning)(jnp.asarray(theta0, dtype), data, w, lr, m)[0])
+    with Progress(say).phase("population search (CMA-ES) while the gradient compiles", cache_hint()):
+        found = presearch(tuning, programs.batch_loss(missions, tuning), data, w, lr, m, L0,
+                          generations=PRESEARCH_AUTO_CAP if auto else cfg["presearch"],
+                          until=step_ready if auto else None, pop=cfg["population"], seed=cfg["seed"],
+                          dtype=dtype)
+    say(f"  presearch: {found['generations']} generations, {found['rollouts']} rollouts, "
+        f"{found['time_s']:.1f} s: loss {L0:.5g} -> {found['loss']:.5g}"
+        + ("" if found["improved"] else " (no better point: the descent starts from the given gains)"))
+    return {**found, "theta": [float(x) for x in found["theta"]], "start_loss": L0}
 
 
 def _rollouts_per_step(cfg, tuning) -> int:

@@ -128,6 +128,13 @@ def _multistart_flags(t):
                    help="search along each update: the loss at 0.5, 1, 2 and 4 times it (times an adaptive "
                         "scale) in one batched forward call, and move to the best point only if it lowers "
                         "the loss (never a step into a chattering region); one start only (default: off)")
+    t.add_argument("--presearch", default=None, metavar="N|auto",
+                   help="before the descent, N generations of CMA-ES (--population candidates each, the batched forward "
+                        "loss) around the starting gains while the gradient program compiles in the background; "
+                        "the descent starts from the best point found if it beats the start. auto: as many "
+                        "generations as the compile leaves time for (at least 1, at most 50; the point found then "
+                        "depends on the machine's speed). One start only; the rollouts count in history.csv "
+                        "(default 0: off)")
     t.add_argument("--starts", type=int, default=None, metavar="K",
                    help="multi-start descent: K starting points descended in parallel in one program "
                         "(the starting gains and K-1 log-normal perturbations of them, --start-spread); "

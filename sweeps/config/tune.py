@@ -23,8 +23,9 @@ DEFAULTS = {
     "budget_factor": 5.0, "population": 16, "pareto": 0, "uncertainty": None, "current_model": "fossen",
     "control_dt": None, "substeps": None, "delay": None, "sensors": None, "starts": 1, "start_spread": 0.5,
     "adjoint_clip": None, "mission": None, "params": None, "export_params": None, "params_format": "mp",
-    "firmware": "4.5", "line_search": False,
+    "firmware": "4.5", "line_search": False, "presearch": 0,
 }
+PRESEARCH_AUTO_CAP = 50      # --presearch auto: generations at most (it stops once the gradient is compiled)
 
 
 def resolve(args) -> dict:
@@ -89,7 +90,23 @@ def resolve(args) -> dict:
         raise UsageError(f"[tune].line_search must be true or false, got {cfg['line_search']!r}")
     if cfg["line_search"] and (cfg["starts"] > 1 or cfg["pareto"]):
         raise UsageError("--line-search takes one start and no --pareto (drop --starts / --pareto)")
+    cfg["presearch"] = _presearch(cfg["presearch"])
+    if cfg["presearch"] and (cfg["starts"] > 1 or cfg["pareto"]):
+        raise UsageError("--presearch runs before one descent: drop --starts / --pareto, or --presearch")
     return cfg
+
+
+def _presearch(v):
+    """--presearch: 0 (off), N generations (an integer >= 0), or "auto"."""
+    if isinstance(v, str) and v.strip() == "auto":
+        return "auto"
+    try:
+        n = int(v) if not isinstance(v, bool) and (isinstance(v, int) or str(v).strip().isdigit()) else None
+    except ValueError:
+        n = None
+    if n is None or n < 0:
+        raise UsageError(f"--presearch must be auto or a number of generations >= 0, got {v!r}")
+    return n
 
 
 def _check_params(cfg) -> None:

@@ -2,6 +2,7 @@
 
     step_fn = step(missions, tuning, opt, opt_settings(cfg), mode, checkpoint)   # gradient.make_step
     step_fn.start(*example_args)        # compile it in a background thread (XLA compiles outside the GIL)
+    step_fn.ready(*example_args)        # True once that compile is done
     multi   = step(..., multi=True)                                          # make_multistep
     loss_fn = loss(missions, tuning)                                        # gradient.make_loss
     batch   = batch_loss(missions, tuning)                                  # baselines.make_batch_loss
@@ -71,6 +72,12 @@ class Prepared:
         # a daemon thread: a command that stops on an error before its first step exits at once
         threading.Thread(target=work, name="uvms-compile", daemon=True).start()
         self._pending[key] = fut
+
+    def ready(self, *args) -> bool:
+        """Whether the executable for arguments of these shapes is compiled (by `start` or a
+        call); False while a background compile runs or before any."""
+        key = _avals(args)
+        return key in self._compiled or (key in self._pending and self._pending[key].done())
 
     def compiled(self, *args):
         """The executable for these arguments (compiled now, or the background compile's)."""
