@@ -390,3 +390,44 @@ def test_mkdocs_build_strict(tmp_path):
                        cwd=ROOT, capture_output=True, text=True, timeout=300, env=env)
     assert r.returncode == 0, r.stderr[-4000:]
     assert not re.search(r"^(WARNING|ERROR)\b", r.stderr, flags=re.M), r.stderr[-4000:]
+
+
+# --- the commands the README and the docs show ----------------------------------------------
+
+def shown_commands(text: str) -> list:
+    """[(line number, argv)] of the `uvms ...` command lines in a page's code (indented or
+    fenced blocks, continuation lines joined; lines with a placeholder `...` left out)."""
+    import shlex
+    out, lines, fence = [], text.split("\n"), False
+    i = 0
+    while i < len(lines):
+        if FENCE.match(lines[i].lstrip()):
+            fence = not fence
+        code = fence or lines[i].startswith("    ")
+        start, line = i, lines[i].strip()
+        while line.endswith("\\") and i + 1 < len(lines):
+            i += 1
+            line = line[:-1] + " " + lines[i].strip()
+        i += 1
+        line = line.split(" #", 1)[0].strip()                  # a trailing comment
+        listing = re.search(r"\S\s{2,}[a-z(]", line)            # "uvms table    the paper's ..."
+        if code and line.startswith("uvms ") and not listing and "..." not in line and "|" not in line:
+            out.append((start + 1, shlex.split(line)[1:]))
+    return out
+
+
+def test_commands_shown_in_the_readme_and_the_docs_parse():
+    """Every `uvms ...` line of the README and the pages is accepted by the parser (its flags
+    and values exist: a renamed or removed flag fails here, not in a reader's shell)."""
+    from sweeps.cli import build_parser
+    from sweeps.errors import UsageError
+    parser = build_parser()
+    bad, n = [], 0
+    for f in markdown_files():
+        for line, argv in shown_commands(f.read_text()):
+            n += 1
+            try:
+                parser.parse_args(argv)
+            except (UsageError, SystemExit) as e:
+                bad.append(f"{f.relative_to(ROOT)}:{line}: uvms {' '.join(argv)}: {e}")
+    assert n > 30 and not bad, "\n".join(bad)
