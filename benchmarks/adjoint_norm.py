@@ -16,7 +16,7 @@ clipped as `uvms tune --adjoint-clip X` clips it. The loss here is one seed's; `
 averages over S seeds, so each of its lanes' λ is 1/S of this one.
 
 `benchmarks/gains_lr05_step9.toml` holds the gains `uvms tune --scenario S2 --lr 0.5`
-reached after 9 steps, where the exact gradient is NaN (README, "Tuners on the clock").
+reached after 9 steps, where the exact gradient is NaN (docs/howto/tune.md, "Tuners on the clock").
 """
 
 from __future__ import annotations

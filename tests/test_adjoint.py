@@ -45,7 +45,7 @@ def test_simulate_clips_the_carry_of_every_period_only_when_asked():
     """`simulate(adjoint_clip=X)` puts the clip around the carry inside the scan body (so it
     acts at every period), and without X there is none. A trace, not a run: compiling the
     reverse programs of a rollout costs ~2 min of CI, and op by op as much; the clip's
-    arithmetic is tested above, its effect on S2 in the README (benchmarks/adjoint_norm.py)."""
+    arithmetic is tested above, its effect on S2 in docs/howto/tune.md (benchmarks/adjoint_norm.py)."""
     from pathlib import Path
     import uvms_jax as U
     from sweeps.engine.batch import draws

@@ -8,7 +8,7 @@ period, λ_k = (∂c_k+1/∂c_k)ᵀ λ_k+1: its norm grows like the product of t
 Jacobians. Where the loop is locally expanding (high gains chattering at the actuator
 limits) it grows exponentially: at a point of S2 that `--lr 0.5` reaches, ‖λ‖ is 2.4 at
 the end, 2·10⁶ 5 s earlier and 10³³ 20 s earlier; then an entry overflows float32 and
-inf − inf gives NaN (`benchmarks/adjoint_norm.py`; README, "Tuners on the clock"). Clipping ‖λ‖ at every
+inf − inf gives NaN (`benchmarks/adjoint_norm.py`; docs/howto/tune.md, "Tuners on the clock"). Clipping ‖λ‖ at every
 period keeps it finite. Where the clip acts the result is not the gradient (a biased
 descent direction, as in truncated backpropagation through time); where ‖λ‖ stays below
 `max_norm` it is exact. ‖λ‖ is the 2-norm over every floating leaf of the carry, per lane

@@ -148,7 +148,7 @@ def metrics_of(mission, J, carry) -> dict:
 
 
 def _save_trajectory(out, tr, controller, model):
-    """trajectory.npz: the recorded arrays (README "First hour"); thrust, thrust_cmd (T, m) for a
+    """trajectory.npz: the recorded arrays (docs/reference/outputs.md); thrust, thrust_cmd (T, m) for a
     model with thrusters (the first m columns of actuator, actuator_cmd)."""
     from uvms_jax import actuators
     ctrl = {"theta_hat": tr.ctrl.vehicle.theta_hat} if controller == "proposed" else {}
