@@ -6,16 +6,16 @@ the site (skipped, with the reason, where mkdocs is not installed or .ci/run bui
 
 * Every link of the README and of every page under docs/ (markdown links and images, outside
   code) goes to a file that exists, and a `#anchor` to a heading of that file, under both
-  GitHub's and MkDocs' heading anchors; a page's links stay inside docs/ (the site has
-  nothing else). The tutorials are the notebooks: docs/tutorials/NAME.ipynb is
-  notebooks/NAME.ipynb (docs/_hooks/mkdocs_hooks.py).
+  GitHub's and MkDocs' heading anchors; a page's links stay inside docs/ or go to a notebook
+  (the site has nothing else). The tutorials are the notebooks: a page's link to
+  ../../notebooks/NAME.ipynb is one to the site's tutorials/NAME.ipynb
+  (docs/_hooks/mkdocs_hooks.py).
 * Every `docs/...` path that the code (uvms_jax/, tuning/, sweeps/), the docs, the notebooks
   or the README name exists, with its `#anchor`; and so does every path into the
   repository's other folders that the README or the docs name.
 * The CLI reference page (reference/cli.md, made at every build by
-  docs/_hooks/cli_reference.py) has every option string of every command in that command's
-  section. It is not a file in the repository: pages of the site may link to it, the README
-  may not.
+  docs/_hooks/cli_reference.py in place of the placeholder docs/reference/cli.md) has every
+  option string of every command in that command's section; its anchors are the page's.
 """
 
 from __future__ import annotations
@@ -85,7 +85,7 @@ def slug_mkdocs(title: str) -> str:
     return re.sub(r"[-\s]+", "-", value)
 
 
-CLI_PAGE = DOCS / "reference" / "cli.md"      # made by the site's build, not in the repository
+CLI_PAGE = DOCS / "reference" / "cli.md"      # a placeholder: the site's build makes the page
 
 
 @functools.lru_cache(maxsize=None)
@@ -163,14 +163,12 @@ def dead_links(path: Path, text: str | None = None) -> list:
                 out.append(str(e))
             continue
         dest = (path.parent / file).resolve()
-        if path != README and DOCS.resolve() not in (dest, *dest.parents):
-            out.append(f"{where}: leaves docs/ (the site has only docs/)")
+        notebook = dest.suffix == ".ipynb" and dest.parent == (ROOT / "notebooks").resolve()
+        if path != README and DOCS.resolve() not in (dest, *dest.parents) and not notebook:
+            out.append(f"{where}: leaves docs/ (the site has only docs/ and the notebooks)")
             continue
         dest = real_path(dest)
-        if dest == CLI_PAGE and path == README:
-            out.append(f"{where}: the site's page, not a file of the repository (link docs/reference/index.md)")
-            continue
-        if not dest.exists() and dest != CLI_PAGE:
+        if not dest.exists():
             out.append(f"{where}: no such file")
             continue
         if anchor:
@@ -191,7 +189,7 @@ def test_link_checker_finds_dead_links():
     """The checker itself: a missing file, a missing anchor, a link out of docs/ are dead;
     code spans and fenced blocks are not links."""
     page = DOCS / "howto" / "_probe_not_a_page.md"
-    text = ("# Probe\n\n[ok](../formats.md#gains) [ok](#probe) [nb](../tutorials/quickstart.ipynb)\n"
+    text = ("# Probe\n\n[ok](../formats.md#gains) [ok](#probe) [nb](../../notebooks/quickstart.ipynb)\n"
             "[cli](../reference/cli.md#uvms-tune)\n"
             "[gone](no_such_page.md) [bad anchor](../formats.md#no-such-heading) [out](../../README.md)\n"
             "`[not a link](nowhere.md)`\n```\n[not a link](nowhere.md)\n```\n")
@@ -227,9 +225,7 @@ def dead_paths(path: Path, text: str, dirs=("docs",)) -> list:
                 out.append(f"{where}: matches no file")
             continue
         dest = real_path(ROOT / p)
-        if dest == CLI_PAGE:
-            out.append(f"{where}: the site's page, not a file of the repository")
-        elif not dest.exists():
+        if not dest.exists():
             out.append(f"{where}: no such file")
         elif anchor:
             try:
@@ -293,7 +289,7 @@ def test_every_page_is_in_the_nav():
     nav = (ROOT / "mkdocs.yml").read_text().split("\nnav:", 1)[1]
     listed = re.findall(r"^\s*-\s+(?:(?:\"[^\"]*\"|'[^']*'|[^:\n]+):\s+)?([\w./-]+\.(?:md|ipynb))\s*$", nav, flags=re.M)
     for uri in listed:
-        assert real_path(DOCS / uri).is_file() or DOCS / uri == CLI_PAGE, uri
+        assert real_path(DOCS / uri).is_file(), uri
     assert CLI_PAGE.relative_to(DOCS).as_posix() in listed
     pages = [p.relative_to(DOCS).as_posix() for p in markdown_files()[1:]]
     missing = [p for p in pages if p not in listed and p.split("/")[0] not in auto]
@@ -425,6 +421,8 @@ def test_commands_shown_in_the_readme_and_the_docs_parse():
     bad, n = [], 0
     for f in markdown_files():
         for line, argv in shown_commands(f.read_text()):
+            if "--help" in argv or any(re.fullmatch(r"[A-Z_]{3,}", a) for a in argv):    # uvms COMMAND --help
+                continue
             n += 1
             try:
                 parser.parse_args(argv)

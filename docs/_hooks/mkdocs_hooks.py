@@ -10,12 +10,18 @@
 * The command-line reference, reference/cli.md: generated from the `uvms` parser
   (docs/_hooks/cli_reference.py) at every build, so it cannot fall behind the flags (a flag
   added to a command is on the page at the next build; nothing to regenerate or commit).
+  docs/reference/cli.md in the repository is a placeholder that says so (links to it hold
+  in a repository browser too); the site shows the generated page instead.
+* Links from a page to a notebook by its path in the repository (`../../notebooks/NAME.ipynb`,
+  which a repository browser follows) go to its page on the site (tutorials/NAME.ipynb).
 """
 
 from __future__ import annotations
 
 import importlib.util
 import json
+import os
+import re
 from pathlib import Path
 
 from mkdocs.plugins import event_priority
@@ -95,9 +101,9 @@ def on_files(files, config):
         uri = f"{TUTORIALS}/{nb.name}"
         if files.get_file_from_path(uri) is None:
             files.append(File.generated(config, uri, abs_src_path=str(nb)))
-    stale = files.get_file_from_path(CLI_PAGE)          # a copy printed into docs/: the parser wins
-    if stale is not None:
-        files.remove(stale)
+    placeholder = files.get_file_from_path(CLI_PAGE)    # docs/reference/cli.md: the parser's page instead
+    if placeholder is not None:
+        files.remove(placeholder)
     files.append(File.generated(config, CLI_PAGE, content=_cli_reference().page()))
     return files
 
@@ -110,4 +116,24 @@ def on_nav(nav, config, files):
         if f.src_uri in paths and f.abs_src_path != paths[f.src_uri]:
             f.abs_src_path = paths[f.src_uri]
     return nav
+
+
+_LINK = re.compile(r"(\]\()([^)\s#]+\.ipynb)(#[^)\s]*)?(\))")
+
+
+def on_page_markdown(markdown, page, config, files):
+    """A link to notebooks/NAME.ipynb by its repository path becomes a link to its page."""
+    src = page.file.abs_src_path
+    if not src:
+        return markdown
+    here = Path(src).parent
+
+    def site(m):
+        target = (here / m.group(2)).resolve()
+        if target.parent != NOTEBOOKS.resolve():
+            return m.group(0)
+        uri = os.path.relpath(f"{TUTORIALS}/{target.name}", os.path.dirname(page.file.src_uri) or ".")
+        return m.group(1) + uri.replace(os.sep, "/") + (m.group(3) or "") + m.group(4)
+
+    return _LINK.sub(site, markdown)
 
