@@ -361,8 +361,10 @@ def test_cli_tune_writes_readable_outputs(capsys, tmp_path):
     assert rep["baselines"]["random"]["rollouts"] <= 12 and (out / "baselines.png").exists()
     # the clock: from each method's start, compilation included; held-out losses of every method's best
     grad_rows = [r for r in base if r["method"] == "gradient"]
-    np.testing.assert_allclose([float(r["time_s"]) for r in grad_rows], np.cumsum([float(r["time_s"]) for r in rows]),
-                               rtol=1e-6)
+    pre_s = rep["baselines"]["gradient"]["before_first_step_s"]      # the starting loss's compile and run
+    assert pre_s > 0
+    np.testing.assert_allclose([float(r["time_s"]) for r in grad_rows],
+                               pre_s + np.cumsum([float(r["time_s"]) for r in rows]), rtol=1e-6)
     assert rep["baselines"]["gradient"]["holdout_loss"] == pytest.approx(s2["tuned"]["loss"], rel=1e-12)
     for method in ("random", "cmaes"):
         b = rep["baselines"][method]

@@ -132,6 +132,7 @@ def _run(args, cfg, store) -> int:
     job = describe("tune", args, base, {m.name: m for m in missions}, tune=resolved,
                    mission_file={"files": cfg["mission_files"], "content": cfg["mission_content"]} or None)
     print_or_go(job, args)
+    t_method = time.perf_counter()          # the gradient method's clock starts here (tune_report.run_baselines)
     step_ready = _compile_step_early(cfg, missions, tuning, opt, data, theta0, m0, dtype)
     w = jnp.asarray(cfg["weights"], dtype)
     with Progress(say).phase("compiling the tuning loss and evaluating the starting gains", cache_hint()):
@@ -159,6 +160,7 @@ def _run(args, cfg, store) -> int:
     starts = space.starts(cfg["starts"], cfg["start_spread"], cfg["seed"]) if cfg["starts"] > 1 else (
         np.asarray(pre["theta"]) if pre and pre["improved"] else theta0)
     rollouts0 = pre["rollouts"] if pre else 0
+    pre_s = time.perf_counter() - t_method          # the starting loss (and the presearch) before the loop
     history, stopped, loop_s = _loop(store, cfg, missions, tuning, opt, data, starts, l_ref, m0, dtype, say,
                                      manifest, rollouts0)
     per_eval = _rollouts_per_step(cfg, tuning)                                 # rollouts per step
@@ -174,7 +176,7 @@ def _run(args, cfg, store) -> int:
     if cfg["baselines"]:
         from .tune_report import run_baselines
         report["baselines"] = run_baselines(cfg, missions, tuning, holdout, data, w, l_ref, m0, history, per_eval,
-                                            out, say, dtype)
+                                            out, say, dtype, pre_s=pre_s, rollouts0=rollouts0)
         tuned_held = [v["tuned"] for v in report["scenarios"].values()]       # the same held-out seeds
         report["baselines"]["gradient"].update(holdout_loss=float(sum(v["loss"] for v in tuned_held)),
                                                holdout_diverged=int(sum(v["diverged"] for v in tuned_held)))

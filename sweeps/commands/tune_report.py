@@ -160,19 +160,22 @@ def best_so_far(history) -> np.ndarray:
     return np.fmin.accumulate(np.asarray(losses, float))
 
 
-def run_baselines(cfg, missions, tuning, holdout, data, w, l_ref, m0, history, per_eval, out, say, dtype):
+def run_baselines(cfg, missions, tuning, holdout, data, w, l_ref, m0, history, per_eval, out, say, dtype,
+                  pre_s=0.0, rollouts0=0):
     """Random search and CMA-ES on the same loss with budget_factor x the gradient's
     rollouts; baselines.csv (method, generation, rollouts, best_loss, time_s: seconds from
     the method's start, its compilation included), baselines.png (against rollouts and
     wall time) and a summary per method: final best loss, rollouts, wall time, the held-out
     loss of its best gains (exact metrics, the report's seeds) and the rollouts and seconds
-    the gradient run needed to reach its final best loss."""
+    the gradient run needed to reach its final best loss. The gradient method's clock starts
+    where its first compile does: pre_s seconds (the starting loss, its compile, and
+    --presearch with its rollouts0) before its first step."""
     import jax.numpy as jnp
     from ..engine import tuning_programs
     from ..store import write_csv
     grad_best = best_so_far(history)
-    grad_x = [(h["step"] + 1) * per_eval for h in history]
-    grad_t = np.cumsum([h["time_s"] for h in history])         # from the first step, its compilation included
+    grad_x = [(h["step"] + 1) * per_eval + rollouts0 for h in history]
+    grad_t = pre_s + np.cumsum([h["time_s"] for h in history])  # from the method's start, every compile included
     curves, summary = {"gradient": (grad_x, list(grad_best), list(grad_t))}, {}
     rows = [["gradient", int(h["step"]), x, float(b), float(t)]
             for h, x, b, t in zip(history, grad_x, grad_best, grad_t)]
@@ -180,7 +183,7 @@ def run_baselines(cfg, missions, tuning, holdout, data, w, l_ref, m0, history, p
     args = (tuning, batch_loss, data, w, jnp.asarray(l_ref, dtype), jnp.asarray(m0, dtype))
     best = {}
     for method in cfg["baselines"]:
-        budget = int(cfg["budget_factor"] * len(history) * per_eval)
+        budget = int(cfg["budget_factor"] * (len(history) * per_eval + rollouts0))
         with Progress(say).phase(f"{method}: {budget} rollouts of the same loss (the population program "
                                  "compiles on first use)"):
             recs, wall = _baseline(method, args, budget, cfg, dtype)
@@ -203,7 +206,8 @@ def run_baselines(cfg, missions, tuning, holdout, data, w, l_ref, m0, history, p
     for method, h in zip(best, held):
         summary[method]["holdout_loss"], summary[method]["holdout_diverged"] = h
     summary["gradient"] = {"final_best_loss": float(grad_best[-1]) if len(grad_best) else math.nan,
-                           "rollouts": len(history) * per_eval, "wall_s": float(grad_t[-1]) if len(grad_t) else 0.0}
+                           "rollouts": len(history) * per_eval + rollouts0,
+                           "wall_s": float(grad_t[-1]) if len(grad_t) else 0.0, "before_first_step_s": pre_s}
     write_csv(out / "baselines.csv", ["method", "generation", "rollouts", "best_loss", "time_s"], rows)
     baselines_figure(out, curves)
     return summary
