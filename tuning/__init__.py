@@ -10,5 +10,5 @@
     baselines.py  random search and CMA-ES (the `cmaes` package) on the same loss and budget
     evaluate.py   exact J's of B gain sets x S seeds (held-out reports)
 
-`uvms tune` (sweeps/tune.py) is the command line over these.
+`uvms tune` (sweeps/commands/tune.py) is the command line over these.
 """
