@@ -59,6 +59,13 @@ def add_parser(sub):
     e.add_argument("--smoothing", default=None,
                    help="joint-angle spline: none (interpolating, default), gcv, or a smoothing penalty")
     e.add_argument("--max-iter", type=int, default=60, help="Levenberg-Marquardt iterations (default 60)")
+    e.add_argument("--compare-iter", type=int, default=10, metavar="N",
+                   help="iterations of the comparison fits (the prior on the training logs, the identified "
+                        "model and the prior on --holdout): theta held, only the segment starts fitted "
+                        "(default 10)")
+    e.add_argument("--channels", default=None, metavar="KEY,...",
+                   help="the signals compared, by their keys (e.g. position,quat.imu,omega; default: every "
+                        "position, quat, nu, omega, depth signal of the logs, labelled ones included)")
     return e
 
 
@@ -95,8 +102,8 @@ def run(args) -> int:
         raise UsageError("identify needs --out DIR")
     if args.dt <= 0 or args.segment < args.dt:
         raise UsageError("--dt must be > 0 and --segment at least one step")
-    if args.starts < 1 or args.max_iter < 1:
-        raise UsageError("--starts and --max-iter must be >= 1")
+    if args.starts < 1 or args.max_iter < 1 or getattr(args, "compare_iter", 1) < 1:
+        raise UsageError("--starts, --max-iter and --compare-iter must be >= 1")
     import jax
     with jax.enable_x64(True):
         return _run(args)
@@ -115,21 +122,28 @@ def _run(args) -> int:
     t_start = time.perf_counter()
     model = resolve_model(args)
     exps = _read_logs(args, model)
+    timing = {"read_s": time.perf_counter() - t_start}
     model, train, test, free, fix, hold, smoothing = _prepare(args, model, exps)
+    t0 = time.perf_counter()
     try:
         pb, layout = problem.build(model, train, free, h=args.dt, segment=args.segment, arm=args.arm,
-                                   smoothing=smoothing)
+                                   smoothing=smoothing, channels=_names(getattr(args, "channels", None)))
     except ValueError as e:
         raise UsageError(str(e)) from None
+    timing["build_s"] = time.perf_counter() - t0
 
-    fit = jax.jit(lambda pb, U0: solve.multistart(pb, U0, loss=args.loss, max_iter=args.max_iter))
+    program = _Programs(lambda pb, U0, limit: solve.multistart(pb, U0, loss=args.loss, max_iter=args.max_iter,
+                                                                  iter_limit=limit))
+    fit = lambda pb, U0, limit=args.max_iter: program(pb, U0, jnp.asarray(limit, jnp.int32))
+    compare = lambda pb, U0: fit(pb, U0, min(getattr(args, "compare_iter", 10), args.max_iter))
     U0 = jnp.asarray(solve.starts(pb, args.starts, seed=getattr(args, "seed", 0) or 0))
     if not args.quiet:
         print(f"identify: {len(free)} parameters from {len(train)} experiment(s), {pb.n_segments} segments of "
               f"{args.segment:g} s; compiling ...", flush=True)
     t0 = time.perf_counter()
-    res = jax.block_until_ready(fit(pb, U0))
+    res = fit(pb, U0)
     t_fit = time.perf_counter() - t0
+    timing["fit_compile_s"], timing["fit_run_s"] = program.compile_s, program.run_s
     unc = solve.uncertainty(pb, res)
     theta = unc["value"]
     fits = {"training": solve.fit_percent(pb, layout, solve.predicted_samples(pb, res))}
@@ -137,21 +151,27 @@ def _run(args) -> int:
 
     # the prior on the same data: θ held at the prior, only the segment starts fitted (same program)
     held = dataclasses.replace(pb, free=jnp.zeros(pb.n_params))
-    res_prior = fit(held, jnp.asarray(pb.spec().to_u(pb.prior))[None])
+    res_prior = compare(held, jnp.asarray(pb.spec().to_u(pb.prior))[None])
     fits["training_prior"] = solve.fit_percent(pb, layout, solve.predicted_samples(pb, res_prior))
+    timing["prior_s"] = time.perf_counter() - t0 - t_fit
     status, holdout_pred = 0, None
     if test:
-        holdout_pred, fits["holdout"], fits["holdout_prior"] = _holdout(args, model, test, free, theta, fit,
+        t1 = time.perf_counter()
+        holdout_pred, fits["holdout"], fits["holdout_prior"] = _holdout(args, model, test, free, theta, compare,
                                                                         smoothing)
         status = 0 if _mean(fits["holdout"]) > _mean(fits["holdout_prior"]) else 1
+        timing["holdout_s"] = time.perf_counter() - t1
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     info = {"free": free, "fixed": fix, "experiments": [e.name for e in train], "holdout": hold,
             "iterations": int(res.iterations), "converged": bool(res.converged), "cost": float(res.cost),
+            "prior_iterations": int(res_prior.iterations), "prior_converged": bool(res_prior.converged),
+            "prior_cost": float(res_prior.cost), "compare_iter": getattr(args, "compare_iter", 10),
             "fit_s": t_fit, "wall_s": time.perf_counter() - t_start, "dt": args.dt, "segment": args.segment,
             "arm": args.arm, "loss": args.loss, "starts": args.starts, "logs": args.logs,
-            "model": args.model or args.preset}
+            "model": args.model or args.preset, "timing": timing}
+    timing["compile_s"], timing["run_s"] = program.compile_s, program.run_s     # every program of the command
     report.write_model(out / "identified.toml", args, model, free, theta, unc, pb, info)
     report.write_reports(out, free, pb, unc, fits, per_exp, info)
     report.plots(out, pb, layout, solve.predicted_samples(pb, res), holdout_pred)
@@ -165,6 +185,31 @@ def _run(args) -> int:
     return status
 
 
+class _Programs:
+    """`fn` jitted, compiled ahead of time once per argument structure (shapes, dtypes and the
+    static fields), with the time spent tracing + compiling and running kept apart."""
+
+    def __init__(self, fn):
+        import jax
+        # XLA's default emitters: compile_options.fast() compiles this program ~25 % faster
+        # but runs its batched Jacobian ~40 % slower (benchmarks/identify_speed.py, measured)
+        self._jit, self._compiled = jax.jit(fn), {}
+        self.compile_s = self.run_s = 0.0
+
+    def __call__(self, *args):
+        import jax
+        leaves, tree = jax.tree_util.tree_flatten(args)
+        key = (tree, tuple((getattr(a, "shape", ()), str(getattr(a, "dtype", type(a)))) for a in leaves))
+        if key not in self._compiled:
+            t0 = time.perf_counter()
+            self._compiled[key] = self._jit.lower(*args).compile()
+            self.compile_s += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(self._compiled[key](*args))
+        self.run_s += time.perf_counter() - t0
+        return out
+
+
 def _holdout(args, model, test, free, theta, fit, smoothing):
     """(plot data, fit % of the identified model, fit % of the prior) on the held-out
     experiments: θ held (identified, or the prior), only the segment starts fitted."""
@@ -176,10 +221,11 @@ def _holdout(args, model, test, free, theta, fit, smoothing):
     shared = [n for n in free if "@" not in n] or free[:1]       # the held-out runs' currents are not known
     ident = params.apply(model, free, jnp.asarray(theta))
     try:
+        channels = _names(getattr(args, "channels", None))
         pb_t, lay_t = problem.build(ident, test, shared, h=args.dt, segment=args.segment, arm=args.arm,
-                                    smoothing=smoothing)
+                                    smoothing=smoothing, channels=channels)
         pb_p, _ = problem.build(model, test, shared, h=args.dt, segment=args.segment, arm=args.arm,
-                                smoothing=smoothing)
+                                smoothing=smoothing, channels=channels)
     except ValueError as e:
         raise UsageError(f"--holdout: {e}") from None
     held = lambda p: dataclasses.replace(p, free=jnp.zeros(p.n_params))

@@ -84,9 +84,12 @@ def _safe_norm(x):
 
 def _bias(model, I_RB, M_A, v, k, vc, ac, flow, rho_volume, cob, ext):
     """p = v ×* (I_RB v) − f_ext + [v_r ×* (M_A v_r) − w M_A a_flow − w f_FK] (wet), as
-    `dynamics._body_bias`: v_r = [v − v_c; ω], a_flow = w [−ω × v_c + a_c; 0]."""
+    `dynamics._body_bias`: v_r = [v − v_c; ω], a_flow = w [−ω × v_c + a_c; 0]; vc None: still
+    water (v_r = v, no flow terms)."""
     bias = force_cross(v, mv(I_RB, v)) - ext
-    if model.wet:
+    if model.wet and vc is None:                                      # still water: v_r = v, a_flow = 0
+        bias = bias + force_cross(v, mv(M_A, v))
+    elif model.wet:
         v_r = jnp.concatenate([v[:3] - vc, v[3:]])
         a_flow = flow * jnp.concatenate([-jnp.cross(v[3:], vc) + ac, jnp.zeros_like(vc)])
         bias = bias + force_cross(v_r, mv(M_A, v_r)) - mv(M_A, a_flow)
@@ -114,16 +117,15 @@ def vehicle_acceleration(model: Model, state: State, tau_v, qdd, current: Curren
     veh, arm, g, rho = model.vehicle, model.arm, model.gravity, model.rho
     R_IB = quat_to_rot(state.quat)
     k = R_IB[2]                                                    # Rᵀ e_z
-    if current is None:
-        vc = ac = jnp.zeros(3, state.nu.dtype)
-        flow = jnp.zeros((), state.nu.dtype)
+    if current is None:              # still water: the current's terms are left out of the program
+        vc = ac = flow = None        # (exact: they are zeros), which saves their tangents
     else:
         vc, ac, flow = mv(R_IB.T, current.velocity), mv(R_IB.T, current.acceleration), current.flow_forces
     v = state.nu
     I_RB = rigid_inertia(veh.mass, veh.com, veh.inertia)
     ext = _restoring(veh.weight, veh.com, rho * g * veh.volume, veh.cob, k)
     if model.wet:
-        nu_r = jnp.concatenate([v[:3] - vc, v[3:]])
+        nu_r = v if vc is None else jnp.concatenate([v[:3] - vc, v[3:]])
         ext = ext - (mv(veh.damping_linear, nu_r) + mv(veh.damping_quadratic, jnp.abs(nu_r) * nu_r))
     f0 = _bias(model, I_RB, veh.added_mass, v, k, vc, ac, flow, rho * veh.volume, veh.cob, ext)   # a_0 = 0
     Xs, fs, Is = [], [], []
@@ -134,12 +136,15 @@ def vehicle_acceleration(model: Model, state: State, tau_v, qdd, current: Curren
         vJ = S * state.qd[i]
         v = mv(X, v) + vJ                                             # v_i = X_i v_λ + S q̇_i
         a = mv(X, a) + S * qdd[i] + motion_cross(v, vJ)               # a_i = X_i a_λ + S q̈_i + v_i × S q̇_i
-        k, vc, ac = mv(R.T, k), mv(R.T, vc), mv(R.T, ac)
+        k = mv(R.T, k)
+        if vc is not None:
+            vc, ac = mv(R.T, vc), mv(R.T, ac)
         I_RB = rigid_inertia(arm.mass[i], arm.com[i], arm.inertia[i])
         ext = _restoring(arm.mass[i] * g, arm.com[i], rho * g * arm.volume[i], arm.cob[i], k)
         if model.wet:
             d = arm.drag_point[i]
-            v_d = v[:3] - vc + jnp.cross(v[3:], d)                  # relative velocity at the drag point
+            v_d = v[:3] + jnp.cross(v[3:], d)                       # relative velocity at the drag point
+            v_d = v_d if vc is None else v_d - vc
             F = -(arm.drag_linear[i] * v_d + arm.drag_quadratic[i] * jnp.abs(v_d) * v_d
                   + arm.drag_quadratic_norm[i] * _safe_norm(v_d) * v_d)
             ext = ext + _wrench_at(F, d)

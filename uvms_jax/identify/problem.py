@@ -116,12 +116,15 @@ def _rot(q):
                      [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
-def _cut(e: Experiment, ei, model, want, inp, k, n, h, L, segment, arm, smoothing):
+def _cut(e: Experiment, ei, model, want, inp, k, n, h, L, segment, arm, smoothing, exact=False):
     """One experiment on its grid: (held input u (K, k), segment rows, per-segment samples)."""
     if "pwm" in e and inp not in e and f"{inp}.applied" not in e:
         raise ValueError(f"{e.source or e.name}: thruster PWM must be converted to thrust [N] by the reader "
                          f"(a thrust curve in the map file)")
-    used = [key for key in e.signals if key.split(".")[0] in want]     # "quat.imu": a second sensor
+    if exact:                                                         # the caller's own list: keys as named
+        used = [key for key in e.signals if key in want]
+    else:                                                             # "quat.imu": a second sensor
+        used = [key for key in e.signals if key.split(".")[0] in want]
     if not used:
         raise ValueError(f"{e.source or e.name}: none of the channels {', '.join(want)} to compare with")
     if arm == "angles" and n and "q" not in e:
@@ -187,8 +190,9 @@ def build(model, experiments, names, h=0.02, segment=2.0, arm="angles", smoothin
     """(Problem, Layout) of `experiments` (a sequence of `Experiment`) for the parameters
     `names` on the prior `model`; h the grid step [s], segment the segment length [s];
     smoothing of the joint-angle spline (`replay.joint_spline`); channels: the compared
-    channels (default: those of COMPARED present, + q, qd with arm "torques"); log_scale:
-    see `params`."""
+    signals, by their keys as the experiments name them ("quat" is the key quat only,
+    "quat.imu" the labelled one; default: every signal whose channel is in COMPARED, + q, qd
+    with arm "torques"); log_scale: see `params`."""
     if arm not in replay.ARM_MODES:
         raise ValueError(f"unknown arm mode {arm!r} (choose from {', '.join(replay.ARM_MODES)})")
     exps = list(experiments)
@@ -203,13 +207,17 @@ def build(model, experiments, names, h=0.02, segment=2.0, arm="angles", smoothin
     inp = "thrust" if thr else "wrench"
     k = model.actuators.allocation.shape[-1] if thr else 6
     want = tuple(channels) if channels else COMPARED + (("q", "qd") if arm == "torques" else ())
+    for c in want:
+        if c.split(".")[0] not in COMPARED + ("q", "qd") or (c.split(".")[0] in ("q", "qd") and arm != "torques"):
+            raise ValueError(f"channel {c!r} cannot be compared with the simulation (compared: "
+                             f"{', '.join(COMPARED)}; q, qd with arm 'torques')")
     L = int(round(segment / h))
     if L < 1:
         raise ValueError(f"segment {segment} s is shorter than the grid step {h} s")
 
     u_exp, seg_rows, obs_rows = [], [], []
     for ei, e in enumerate(exps):
-        u, segs, obs = _cut(e, ei, model, want, inp, k, n, h, L, segment, arm, smoothing)
+        u, segs, obs = _cut(e, ei, model, want, inp, k, n, h, L, segment, arm, smoothing, exact=bool(channels))
         u_exp.append(u)
         seg_rows += segs
         obs_rows += obs

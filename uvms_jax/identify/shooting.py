@@ -24,6 +24,8 @@ z = [u_θ; δ_1; ...; δ_S] from per-segment forward-mode Jacobians (P + d tange
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 
@@ -174,7 +176,9 @@ def simulate_segment(pb: Problem, u, delta, seg):
     u_e = pb.u_exp[e]
     a0 = replay.lag_start(model, u_e, gain, pb.h, k0)              # the lag's exact state at k0
     tau_v = replay.applied_force(model, jax.lax.dynamic_slice_in_dim(u_e, k0, L), gain, pb.h, a0)
-    current = Current(velocity=cur[e], acceleration=jnp.zeros(3, u.dtype), flow_forces=jnp.ones((), u.dtype))
+    current = None                               # still water unless a current is fitted
+    if any(n.startswith("current") for n in pb.names):
+        current = Current(velocity=cur[e], acceleration=jnp.zeros(3, u.dtype), flow_forces=jnp.ones((), u.dtype))
     return replay.simulate(model, perturb(x0, delta, pb.arm), tau_v, drive, pb.h, current, pb.arm)
 
 
@@ -188,7 +192,11 @@ def _unflat_state(v, n):
 
 def _segment_outputs(pb: Problem, u, delta, seg, obs):
     """(measurement residuals (R,), end state flattened) of one segment."""
-    traj = simulate_segment(pb, u, delta, seg)
+    return _outputs(simulate_segment(pb, u, delta, seg), obs)
+
+
+def _outputs(traj, obs):
+    """(measurement residuals (R,), end state flattened) of one segment's trajectory."""
     r = []
     for ch in sorted(obs):
         o = obs[ch]
@@ -203,6 +211,25 @@ def _value_and_jacfwd(f, x):
     pushfwd = lambda t: jax.jvp(f, (x,), (t,))
     y, J = jax.vmap(pushfwd, out_axes=(None, -1))(basis)
     return y, J
+
+
+def _segment_jacobian(pb: Problem, u, dl, seg, obs):
+    """((r (R,), end (ns,)), (∂r/∂w (R, P + d), ∂end/∂w (ns, P + d))) of one segment, w = [u; δ].
+
+    Forward mode, the primal once. The dynamics do not depend on the position p, so a start
+    moved by δ_p gives the same trajectory moved by δ_p: x(t; δ_p) = x(t; 0) + [δ_p; 0].
+    Only the P + d − 3 other directions go through the simulation; the three δ_p columns are
+    the output map's derivative along a constant shift of p (exact, not an approximation)."""
+    P = u.shape[0]
+    sim = lambda w: simulate_segment(pb, w[:P], jnp.concatenate([dl[:3], w[P:]]), seg)
+    w0 = jnp.concatenate([u, dl[3:]])
+    basis = jnp.eye(w0.shape[0], dtype=w0.dtype)
+    traj, dtraj = jax.vmap(lambda t: jax.jvp(sim, (w0,), (t,)), out_axes=(None, 0))(basis)
+    eye3 = jnp.eye(3, dtype=w0.dtype)
+    shift = jax.tree_util.tree_map(lambda a: jnp.zeros((3,) + a.shape, a.dtype), traj)
+    shift = dataclasses.replace(shift, p=jnp.broadcast_to(eye3[:, None, :], shift.p.shape))
+    lanes = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[:P], b, a[P:]]), dtraj, shift)
+    return jax.vmap(lambda t: jax.jvp(lambda tr: _outputs(tr, obs), (traj,), (t,)), out_axes=(None, -1))(lanes)
 
 
 def _seg_data(pb: Problem):
@@ -266,10 +293,7 @@ def normal_equations(pb: Problem, z, loss="l2", k=1.345):
     u, delta = z[:P], z[P:].reshape(S, d)
     seg, obs = _seg_data(pb)
 
-    def lin(dl, sg, ob):
-        f = lambda w: _segment_outputs(pb, w[:P], w[P:], sg, ob)
-        return _value_and_jacfwd(f, jnp.concatenate([u, dl]))
-    (r, xe), (Jr, Jx) = jax.vmap(lin)(delta, seg, obs)              # (S, R), (S, R, P + d), ...
+    (r, xe), (Jr, Jx) = jax.vmap(lambda dl, sg, ob: _segment_jacobian(pb, u, dl, sg, ob))(delta, seg, obs)
     nxt = jnp.minimum(jnp.arange(S) + 1, S - 1)
     x0n = jax.tree_util.tree_map(lambda a: a[nxt], pb.x0)
 

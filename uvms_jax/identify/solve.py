@@ -61,9 +61,14 @@ def _bounds(pb: shooting.Problem):
 
 
 def fit(pb: shooting.Problem, u0, loss="l2", k=1.345, max_iter=60, xtol=1e-12, ftol=1e-15, lam0=1e-3,
-        warmup=0, max_log_step=1.0) -> Result:
+        warmup=0, max_log_step=1.0, ptol=1e-12, iter_limit=None) -> Result:
     """LM from θ = u0 (P,) (unconstrained) and δ = 0; stops when a step moves no entry of z by
-    more than xtol (1 + |z|), or an accepted step lowers the cost by less than ftol × cost.
+    more than xtol (1 + |z|), or an accepted step lowers the cost by less than ftol × cost, or,
+    after an accepted step with λ ≤ 1 (a near Gauss–Newton step), the next step's predicted
+    decrease is below ptol × cost (at cost c the optimum is then within √(2 ptol c) standard
+    errors: the iterations after that only move the last digits, and each costs a Jacobian).
+    iter_limit: a traced cap ≤ max_iter on the iterations (one compiled program serves fits
+    with different caps; max_iter, static, sizes the history).
     The first `warmup` iterations move only the segment starts δ (θ held) (0: none; measured
     on the test model it doubled the iterations); a step that would change a log-scale parameter by
     more than max_log_step (a factor e) is shortened to that (the log scale has no gradient
@@ -115,14 +120,16 @@ def fit(pb: shooting.Problem, u0, loss="l2", k=1.345, max_iter=60, xtol=1e-12, f
         z_next = jnp.clip(z + dz, lo, hi)
         st = z_next - z
         pred = -(g @ st + 0.5 * st @ (N @ st))                    # predicted decrease
-        done = small | flat | (lam > 1e16)
+        tiny = ~first & ~warm & ok & (lam <= 1.0) & (pred <= ptol * c)
+        done = small | flat | tiny | (lam > 1e16)
         hist = hist.at[it].set(jnp.stack([c, lam]))
         return z, N, g, c, r, cr, z_next, pred, lam, nu, it + 1, done, hist
 
-    cond = lambda s: (~s[11]) & (s[10] < max_iter + 1)
+    limit = max_iter if iter_limit is None else jnp.minimum(iter_limit, max_iter)
+    cond = lambda s: (~s[11]) & (s[10] < limit + 1)
     one = jnp.ones((), u0.dtype)
-    shapes = jax.eval_shape(lambda z: shooting.residuals(pb, z), z0)
-    r0, c0 = (jnp.zeros(a.shape, a.dtype) for a in shapes)
+    R = sum(o.weight.shape[1] * o.weight.shape[2] for o in pb.obs.values())     # shooting.residuals' shapes
+    r0, c0 = jnp.zeros((pb.n_segments, R), u0.dtype), jnp.zeros((pb.n_segments, pb.cont_weight.shape[0]), u0.dtype)
     s = jax.lax.while_loop(cond, body, (z0, jnp.zeros((D, D), u0.dtype), jnp.zeros(D, u0.dtype), jnp.inf * one, r0,
                                         c0, z0, one, lam0 * one, 2.0 * one, jnp.zeros((), jnp.int32),
                                         jnp.zeros((), bool), jnp.full((max_iter + 1, 2), jnp.nan, u0.dtype)))
