@@ -380,7 +380,7 @@ def test_mkdocs_build_strict(tmp_path):
     if importlib.util.find_spec("mkdocs") is None:
         pytest.skip("mkdocs is not installed (pip install -e '.[docs]'); .ci/run builds the site")
     if os.environ.get("UVMS_DOCS_BUILT") == "1":
-        pytest.skip(".ci/run has just built the site with --strict (UVMS_DOCS_BUILT=1)")
+        pytest.skip(".ci/run builds the site with --strict beside the tests (UVMS_DOCS_BUILT=1)")
     env = {**os.environ, "NO_MKDOCS_2_WARNING": "1"}
     r = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(tmp_path / "site")],
                        cwd=ROOT, capture_output=True, text=True, timeout=300, env=env)

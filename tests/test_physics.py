@@ -27,6 +27,7 @@ import numpy as np
 import pytest
 
 import uvms_jax as U
+from conftest import slow
 from uvms_jax import energy, integrators, kinematics
 
 # --- named tolerances --------------------------------------------------------------
@@ -417,13 +418,18 @@ def test_moving_with_the_current_feels_no_drag(model):
     assert np.max(np.abs(h_still - h_rest)) > 1e3 * REL_IDENTITY * np.max(np.abs(h_rest))
 
 
-@pytest.mark.parametrize("preset", [U.DEFAULT_PRESET, "bluerov2_heavy_alpha5"])
+@pytest.mark.parametrize("preset", [
+    pytest.param(U.DEFAULT_PRESET, marks=slow("~80 s of CI, eager (jit is slower: XLA's compile of the "
+                                               "unrolled ABA's derivatives took 600 s); the same rule and code "
+                                               "as the BlueROV2 case, which runs")),
+    "bluerov2_heavy_alpha5"])
 def test_forward_dynamics_derivatives_match_the_aba(preset):
     """The implicit-function derivatives of forward_dynamics (custom_jvp: dζ̇ = M⁻¹ (dτ −
     ∂RNEA/∂bodies · dbodies)) equal plain automatic differentiation of the ABA, in forward
     (jvp) and reverse (vjp) mode, along random directions of the state, τ and the current.
     The rule is the same code for every model: two presets (the default's 6-link arm, the
-    BlueROV2's thrusters and 4-link arm; ~60 s of CI each, eager), not every one."""
+    BlueROV2's thrusters and 4-link arm; ~60-80 s of CI each, eager), not every one; the
+    default's with UVMS_SLOW_TESTS=1 only."""
     from uvms_jax import dynamics
     model = U.load_preset(preset)
     rng = np.random.default_rng(11)
