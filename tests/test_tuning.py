@@ -131,7 +131,8 @@ def _fd(f, th0, h=1e-3):
 @pytest.fixture(scope="module")
 def fd_grad(small):
     tun, th0, args = small
-    f = jax.jit(lambda th: tun.loss(th, *args)[0])
+    from sweeps.engine.compile_options import fast
+    f = jax.jit(lambda th: tun.loss(th, *args)[0], compiler_options=fast())
     return _fd(f, th0)
 
 
@@ -144,7 +145,8 @@ def test_reverse_gradient_matches_finite_differences(small, fd_grad):
     which tests `checkpointed_scan` on its own (compiling them here for the UVMS cost ~120 s
     of CI each); forward mode: test_forward_gradient_matches_finite_differences."""
     tun, th0, args = small
-    (L, aux), g = jax.jit(gradient.value_and_grad(tun, "reverse", 1))(th0, *args)
+    from sweeps.engine.compile_options import fast          # as `uvms tune` compiles it (and faster)
+    (L, aux), g = jax.jit(gradient.value_and_grad(tun, "reverse", 1), compiler_options=fast())(th0, *args)
     g = np.asarray(g)
     scale = np.max(np.abs(fd_grad))
     err = np.abs(g - fd_grad) / np.maximum(np.abs(fd_grad), 1e-6 * scale)
