@@ -1,6 +1,6 @@
 """The whole loop as a study: log a "true" BlueROV2, identify it, tune on it, check on the truth.
 
-    python benchmarks/identify_study.py [--quick] [--out DIR] [--results FILE.json]
+    python benchmarks/identify_study.py [--quick] [--out DIR] [--results FILE.json] [--resume]
                                         [--notebook | --no-notebook]
 
 Inputs (docs/examples/identify_study/): the true vehicle `bluerov2_true.toml` (the
@@ -29,8 +29,16 @@ benchmarks/results/identify_study.json; with --quick, DIR/results.json) with the
 parameters, the fit %, the per-sample Monte Carlo losses, the traces of the figure, each
 command's argv and wall time; and DIR/results.md. --notebook (the default without --quick)
 then executes notebooks/identify_tune.ipynb, which reads that JSON, and saves it with its
-outputs. --quick: short flights, 1 tuning step, 4 samples (a check of the plumbing, about
-five minutes on two cores; its numbers mean nothing).
+outputs. --quick: 8 s flights, 3 identification iterations, 1 tuning step on 2 s, 4 samples of
+2 s (a check of the plumbing, about ten minutes on two shared cores; its numbers mean
+nothing). --resume reuses every step whose output is already in --out (steps.json records
+each step's command and wall time), e.g. to rebuild the results after a change of this script.
+
+Settings of the logs and the fit, and why: the joints' PID of gains.toml (the defaults, sized
+for the Phoenix's arm, make the Alpha 5 chatter, and a replay cannot follow a chattering arm);
+the fit's grid --dt 0.01 = the control period (ArduSub's thruster commands change every period;
+a coarser grid holds every other one); the commands stamped one period after they were sent
+(the simulator applies the command of period k over period k + 1).
 """
 
 from __future__ import annotations
@@ -148,7 +156,7 @@ def _cli(args: list) -> int:
 
 
 def _quoted(argv) -> str:
-    return "uvms " + " ".join(_rel(a) if (isinstance(a, str) and a.startswith(str(ROOT))) else str(a) for a in argv)
+    return "uvms " + " ".join(_rel(a) if str(a).startswith(str(ROOT)) else str(a) for a in argv)
 
 
 class _Done:
@@ -176,9 +184,11 @@ def _step(steps, earlier, name, done: Path, resume, call):
     return r
 
 
-def run_study(out: Path, quick: bool, resume: bool = False) -> dict:
+def run_study(out: Path, quick: bool, resume: bool = False, tune_steps=None) -> dict:
     from sweeps import api
-    cfg = SETTINGS["quick" if quick else "full"]
+    cfg = json.loads(json.dumps(SETTINGS["quick" if quick else "full"]))
+    if tune_steps is not None:                  # a longer (or shorter) tuning: 15 s of steps each
+        cfg["tune"].update(steps=tune_steps, time_limit=max(150, 15 * tune_steps))
     out.mkdir(parents=True, exist_ok=True)
     earlier = json.loads((out / "steps.json").read_text()) if (resume and (out / "steps.json").exists()) else {}
     true_model, steps = str(STUDY / "bluerov2_true.toml"), {}
@@ -233,8 +243,9 @@ def run_study(out: Path, quick: bool, resume: bool = False) -> dict:
         text = src.read_text()
         if "[joints]" not in text:
             text = text.rstrip("\n") + "\n\n[joints]" + joints
-        (out / "gainsets" / f"{label}.toml").write_text(text)
-        sets["Sub defaults" if label == "defaults" else f"tuned on {label}"] = out / "gainsets" / f"{label}.toml"
+        stem = label if label == "defaults" else f"tuned_{label}"      # not "true": a bool in samples.csv
+        (out / "gainsets" / f"{stem}.toml").write_text(text)
+        sets["Sub defaults" if label == "defaults" else f"tuned on {label}"] = out / "gainsets" / f"{stem}.toml"
     mc = _step(steps, earlier, "montecarlo on the true vehicle", out / "montecarlo" / "summary.json", resume,
                lambda: api.montecarlo(model=true_model, mission=str(STUDY / "task.toml"),
                                       gains=[str(p) for p in sets.values()], uncertainty=str(STUDY / "uncertainty.toml"),
@@ -268,12 +279,14 @@ def collect(out, quick, cfg, steps, counts, report, tuned, sets, mc, replay) -> 
     key_of = {n: Path(p).stem for n, p in sets.items()}
     if set(key_of.values()) != set(by_set):
         raise Fail(f"samples.csv gain sets {sorted(by_set)} are not {sorted(key_of.values())}")
-    failure = mc.summary.get("failure", mc.summary.get("failure_criterion"))
+    failure = mc.summary.get("failure_thresholds")
     table = {}
     for n in names:
         rows = by_set[key_of[n]]
         fail = [bool(r["failed"]) for r in rows]
         loss = [float(r["loss"]) for r in rows]
+        if abs(float(np.mean(fail)) - mc.summary["by_gains"][key_of[n]]["failure_rate"]) > 1e-12:
+            raise Fail(f"{n}: samples.csv's failures disagree with summary.json's failure rate")
         table[n] = {"samples": len(rows), "failures": int(sum(fail)), "failure_rate": float(np.mean(fail)),
                     "diverged": int(sum(bool(r["diverged"]) for r in rows)), "loss": _quantiles(loss),
                     "loss_per_sample": loss, "failed_per_sample": fail,
@@ -390,6 +403,8 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="a short version (plumbing only)")
     ap.add_argument("--out", type=Path, default=None, help="output folder (default runs/identify-study[-quick])")
     ap.add_argument("--results", type=Path, default=None, help="results JSON (default: module notes)")
+    ap.add_argument("--tune-steps", type=int, default=None,
+                    help="tuning steps (default 10; the time limit becomes max(150, 15 N) s)")
     ap.add_argument("--resume", action="store_true",
                     help="reuse the steps whose outputs are already in --out (from an earlier run of the same settings)")
     nb = ap.add_mutually_exclusive_group()
@@ -402,16 +417,20 @@ def main(argv=None) -> int:
     if results.suffix != ".json":
         print(f"error: --results {results}: must end in .json", file=sys.stderr)
         return 2
+    if a.tune_steps is not None and a.tune_steps < 1:
+        print(f"error: --tune-steps {a.tune_steps}: must be at least 1", file=sys.stderr)
+        return 2
     if out.exists() and not out.is_dir():
         print(f"error: --out {out}: exists and is not a folder", file=sys.stderr)
         return 2
     t0 = time.perf_counter()
     try:
-        res = run_study(out, a.quick, a.resume)
+        res = run_study(out, a.quick, a.resume, a.tune_steps)
     except Fail as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    res["wall_s"] = time.perf_counter() - t0
+    res["run_wall_s"] = time.perf_counter() - t0                   # this invocation (less with --resume)
+    res["wall_s"] = sum(s["wall_s"] for s in res["steps"].values())  # the study's commands, each measured once
     res["out"] = _rel(out)
     results.parent.mkdir(parents=True, exist_ok=True)
     results.write_text(json.dumps(res, indent=1) + "\n")

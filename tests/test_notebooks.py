@@ -165,9 +165,38 @@ def check_ardusub_bluerov2(ns, tmp_path):
         assert np.float32(exported[k]) == np.float32(rep["tuned_gains"][k]), k
 
 
+def check_identify_tune(ns, tmp_path):
+    """The identify-then-tune study (benchmarks/identify_study.py computes, the notebook reads
+    its results): the failure rates and loss quantiles the notebook prints are those of the
+    Monte Carlo's per-sample rows (numpy quantiles of samples.csv's losses, the failure flags
+    against uncertainty.toml's thresholds); every set ran on the same draws, on the true vehicle
+    file; the identified parameters' errors it prints follow from the truth of that file."""
+    import tomllib
+    import uvms_jax
+    from uvms_jax.identify.params import prior_value
+    res = ns["res"]
+    assert not res["quick"] and res["montecarlo"]["same_draws"]
+    root = Path(__file__).parent.parent / "docs" / "examples" / "identify_study"
+    with open(root / "uncertainty.toml", "rb") as f:
+        thresholds = tomllib.load(f)["montecarlo"]["failure"]
+    for name, s in res["montecarlo"]["sets"].items():
+        loss = np.asarray(s["loss_per_sample"], float)
+        assert len(loss) == s["samples"] == ns["TABLE"][name]["samples"]
+        np.testing.assert_allclose(ns["TABLE"][name]["loss_q50"], np.quantile(loss, 0.5), rtol=1e-12)
+        np.testing.assert_allclose(ns["TABLE"][name]["loss_q90"], np.quantile(loss, 0.9), rtol=1e-12)
+        assert ns["TABLE"][name]["failure_rate"] == s["failure_rate"] == np.mean(s["failed_per_sample"])
+        over = np.any([np.asarray(s["J_per_sample"][j]) > v for j, v in thresholds.items()], axis=0)
+        assert list(over | np.asarray(s["diverged_per_sample"])) == s["failed_per_sample"], name
+    true_model = uvms_jax.load_model_file(root / "bluerov2_true.toml")
+    prior = uvms_jax.load_preset("bluerov2_heavy_alpha5")
+    for name, p in res["identify"]["parameters"].items():
+        np.testing.assert_allclose(p["true"], float(prior_value(true_model, name)), rtol=1e-5, atol=1e-4, err_msg=name)   # float32 loads
+        np.testing.assert_allclose(p["prior"], float(prior_value(prior, name)), rtol=1e-5, atol=1e-4, err_msg=name)   # float32 loads
+
+
 CHECKS = {"quickstart.ipynb": check_quickstart, "sweep_and_montecarlo.ipynb": check_sweep_and_montecarlo,
           "tune_s2.ipynb": check_tune_s2, "realistic_plant.ipynb": check_realistic_plant,
-          "ardusub_bluerov2.ipynb": check_ardusub_bluerov2}
+          "ardusub_bluerov2.ipynb": check_ardusub_bluerov2, "identify_tune.ipynb": check_identify_tune}
 
 
 # Notebooks whose run is left out of the default test command (conftest.SLOW_TESTS; CI's
