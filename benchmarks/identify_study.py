@@ -424,9 +424,10 @@ def main(argv=None) -> int:
         print(f"error: --out {out}: exists and is not a folder", file=sys.stderr)
         return 2
     t0 = time.perf_counter()
+    from sweeps.errors import UsageError
     try:
         res = run_study(out, a.quick, a.resume, a.tune_steps)
-    except Fail as e:
+    except (Fail, UsageError) as e:             # a step's bad input (api.CommandError): its one line
         print(f"error: {e}", file=sys.stderr)
         return 2
     res["run_wall_s"] = time.perf_counter() - t0                   # this invocation (less with --resume)
