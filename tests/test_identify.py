@@ -171,3 +171,47 @@ def test_identified_model_file_and_reports(noisy, tmp_path):
     assert set(data["parameters"]) == set(NAMES) and "position.x" in data["fit"]["training"]
     assert all(len(p["ci95"]) == 2 for p in data["parameters"].values())
     assert "| buoyancy |" in (tmp_path / "report.md").read_text()
+
+
+# --- a real log: the Hinsdale pool trials (free-floating BlueROV2 + Alpha 5, thrusters off) -----
+
+ROOT = Path(__file__).resolve().parents[1]
+HINSDALE = ROOT.parent.joinpath("shared", "data", "hinsdale", "data", "hinsdale-data-2023")
+HINSDALE_MAP = ROOT / "docs" / "examples" / "logs" / "hinsdale.toml"
+HINSDALE_PITCH_FLOOR = 25.0    # pitch fit % of the short fit below (measured 40.5)
+HINSDALE_DEG = 0.5             # roll and pitch error bound [deg] (measured 0.12 and 0.19; the prior
+                               # alone rolls and pitches away by 25-37 deg in 1.5 s)
+
+
+def test_hinsdale_short_fit_finds_the_trim():
+    """4 s of trial traj024-2 (2.5-6.5 s: the arm starts its move), the arm following its
+    logged angles (smoothing spline), cob.x, cob.y (where the vehicle sits at rest) and W − B
+    free, Huber loss, 5 LM iterations on a 0.04 s grid. The preset is not trimmed like the pool
+    vehicle (its ballast and arm mount differ): from the measured start it rolls and pitches
+    away by tens of degrees and sinks. The fit must find the trim and the rise: cost down
+    50-fold, roll and pitch within HINSDALE_DEG of the mocap, pitch fit % above
+    HINSDALE_PITCH_FLOOR, W − B < 0 (the vehicle rises; the preset's is +2.3 N)."""
+    if not HINSDALE.is_dir():
+        pytest.skip(f"{'/'.join(('..', 'shared', 'data', 'hinsdale'))} absent: this real-log check needs the "
+                    "Hinsdale data set beside the checkout (a user's checkout has none)")
+    from sweeps import logs
+    model = U.load_preset("bluerov2_heavy_alpha5")
+    exps = logs.read(HINSDALE_MAP, data_root=HINSDALE, n_joints=model.n_joints, m_thrusters=8)
+    exp = next(e for e in exps if e.name == "traj024-2").window(2.5, 6.5)
+    names = ("cob.x", "cob.y", "buoyancy")
+    pb, layout = problem.build(model, [exp], names, h=0.04, segment=2.0, smoothing="gcv",
+                               channels=("position", "quat", "omega"))
+    res = HFIT(pb, jnp.asarray(solve.starts(pb, 1)))
+    hist = np.asarray(res.history[:, 0])
+    assert np.isfinite(float(res.cost)) and float(res.cost) < 0.02 * hist[0], hist
+    pred = solve.predicted_samples(pb, res)
+    fits = solve.fit_percent(pb, layout, pred)
+    assert fits["quat.pitch"] > HINSDALE_PITCH_FLOOR, fits
+    ok = layout.valid["quat"]
+    rp = lambda q: np.degrees(solve._euler(q / np.linalg.norm(q, axis=1, keepdims=True))[:, :2])
+    err = np.abs(rp(np.asarray(pred["quat"])[ok]) - rp(np.asarray(pb.obs["quat"].y)[ok])).max(axis=0)
+    assert np.all(err < HINSDALE_DEG), err
+    assert float(pb.spec().to_x(res.z[:3])[2]) < 0.0
+
+
+HFIT = jax.jit(lambda pb, U0: solve.fit(pb, U0[0], loss="huber", max_iter=5))

@@ -133,7 +133,8 @@ def _run(args) -> int:
     timing["build_s"] = time.perf_counter() - t0
 
     program = _Programs(lambda pb, U0, limit: solve.multistart(pb, U0, loss=args.loss, max_iter=args.max_iter,
-                                                                  iter_limit=limit))
+                                                                  iter_limit=limit),
+                        say=None if args.quiet else (lambda m: print(m, flush=True)))
     fit = lambda pb, U0, limit=args.max_iter: program(pb, U0, jnp.asarray(limit, jnp.int32))
     compare = lambda pb, U0: fit(pb, U0, min(getattr(args, "compare_iter", 10), args.max_iter))
     U0 = jnp.asarray(solve.starts(pb, args.starts, seed=getattr(args, "seed", 0) or 0))
@@ -189,8 +190,9 @@ class _Programs:
     """`fn` jitted, compiled ahead of time once per argument structure (shapes, dtypes and the
     static fields), with the time spent tracing + compiling and running kept apart."""
 
-    def __init__(self, fn):
+    def __init__(self, fn, say=None):
         import jax
+        self._say = say
         # XLA's default emitters: compile_options.fast() compiles this program ~25 % faster
         # but runs its batched Jacobian ~40 % slower (benchmarks/identify_speed.py, measured)
         self._jit, self._compiled = jax.jit(fn), {}
@@ -204,6 +206,8 @@ class _Programs:
             t0 = time.perf_counter()
             self._compiled[key] = self._jit.lower(*args).compile()
             self.compile_s += time.perf_counter() - t0
+            if self._say:          # what the user waits for next is the iterations, not the compiler
+                self._say(f"identify: compiled in {time.perf_counter() - t0:.0f} s; iterating ...")
         t0 = time.perf_counter()
         out = jax.block_until_ready(self._compiled[key](*args))
         self.run_s += time.perf_counter() - t0

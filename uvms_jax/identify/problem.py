@@ -70,6 +70,17 @@ def estimate_noise(signal) -> np.ndarray:
     return np.maximum(1.4826 * mad / np.sqrt(6.0), floor)
 
 
+def held_changes(t, y):
+    """(t, y) without the rows that repeat the previous row exactly (a sensor's held value: the
+    Hinsdale arm logs every 22 ms but moves its reading every ~44 ms), the first and last rows
+    always kept: a spline through a held staircase would put spikes into q̈."""
+    t, y = np.asarray(t, float), np.asarray(y, float)
+    keep = np.ones(len(t), bool)
+    keep[1:] = np.any(y[1:] != y[:-1], axis=1)
+    keep[-1] = True
+    return t[keep], y[keep]
+
+
 def _rate(t, y):
     """dy/dt at the samples (central differences)."""
     return np.gradient(y, t, axis=0)
@@ -138,7 +149,7 @@ def _cut(e: Experiment, ei, model, want, inp, k, n, h, L, segment, arm, smoothin
     src = f"{inp}.applied" if f"{inp}.applied" in e else inp       # what was applied, where logged
     u = replay.hold(e[src].t, e[src].y, t_grid) if src in e else np.zeros((K, k))
     tq = replay.hold(e["tau_q"].t, e["tau_q"].y, t_grid) if (arm == "torques" and n and "tau_q" in e) else None
-    spline = replay.joint_spline(e["q"].t, e["q"].y, smoothing) if (arm == "angles" and n) else None
+    spline = replay.joint_spline(*held_changes(e["q"].t, e["q"].y), smoothing) if (arm == "angles" and n) else None
     sig = {c: (e[c], estimate_noise(e[c])) for c in used}
     n_seg = K // L
     segs, obs_rows = [], []

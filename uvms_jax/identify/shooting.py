@@ -19,7 +19,8 @@ Residuals (all divided by their standard deviation):
 Segments are simulated independently (vmapped), so long, chaotic horizons never enter the
 gradient. The Jacobian is block sparse: a segment's rows depend on θ (P) and on its own δ_s
 (continuity also on δ_{s+1}); `normal_equations` builds N = JᵀWJ and g = JᵀWr of the whole
-z = [u_θ; δ_1; ...; δ_S] from per-segment forward-mode Jacobians (P + d tangents each).
+z = [u_θ; δ_1; ...; δ_S] from per-segment forward-mode Jacobians (P + d − 3 tangents through
+the simulation, the δ_p columns in closed form: `_segment_jacobian`).
 """
 
 from __future__ import annotations
