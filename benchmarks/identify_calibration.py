@@ -1,7 +1,11 @@
 """Interval calibration of `uvms_jax.identify` (a benchmark, not a CI test): over many noise
 seeds, how often the 95 % intervals contain the truth, and the parameter errors.
 
-    python benchmarks/identify_calibration.py --seeds 50        # ~3 s a seed after one compile
+    python benchmarks/identify_calibration.py --seeds 50        # ~3-6 s a seed after one compile
+
+Last run (benchmarks/results/identify_calibration.json, load average 6.5-7.7 on the shared 2-core
+machine): 50 seeds, 95.0 % of the 95 % intervals contain the truth (per parameter 92-98 %), 5.8 s a
+seed, 170 s for the first (compile included).
 
 The structure is tests/test_identify.py's (2-link test model, 8 free parameters, two 10 s
 experiments, mocap 10 Hz 1 cm, attitude 25 Hz 0.002 rad): one compiled fit for every seed.
