@@ -33,6 +33,12 @@ outputs. --quick: 8 s flights, 3 identification iterations, 1 tuning step on 2 s
 2 s (a check of the plumbing, about ten minutes on two shared cores; its numbers mean
 nothing). --resume reuses every step whose output is already in --out (steps.json records
 each step's command and wall time), e.g. to rebuild the results after a change of this script.
+--tune-steps N: a longer tuning; the committed 40-step variant reused the flights and the fit:
+
+    cp -r runs/identify-study runs/identify-study-tune40 && rm -r runs/identify-study-tune40/tune-* \
+        runs/identify-study-tune40/montecarlo
+    python benchmarks/identify_study.py --tune-steps 40 --out runs/identify-study-tune40 \
+        --results benchmarks/results/identify_study_tune40.json --resume --no-notebook
 
 Settings of the logs and the fit, and why: the joints' PID of gains.toml (the defaults, sized
 for the Phoenix's arm, make the Alpha 5 chatter, and a replay cannot follow a chattering arm);

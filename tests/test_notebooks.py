@@ -192,6 +192,12 @@ def check_identify_tune(ns, tmp_path):
     for name, p in res["identify"]["parameters"].items():
         np.testing.assert_allclose(p["true"], float(prior_value(true_model, name)), rtol=1e-5, atol=1e-4, err_msg=name)   # float32 loads
         np.testing.assert_allclose(p["prior"], float(prior_value(prior, name)), rtol=1e-5, atol=1e-4, err_msg=name)   # float32 loads
+    # the 40-step variant reused the flights and the fit, and ran on the same draws: the Sub
+    # defaults' samples are the main run's, sample for sample
+    long = json.loads((Path(__file__).parent.parent / "benchmarks" / "results" / "identify_study_tune40.json").read_text())
+    assert long["montecarlo"]["same_draws"] and long["tune"]["prior"]["steps"] == 40
+    assert long["montecarlo"]["sets"]["Sub defaults"]["loss_per_sample"] == res["montecarlo"]["sets"]["Sub defaults"]["loss_per_sample"]
+    assert long["identify"]["parameters"] == res["identify"]["parameters"]
 
 
 CHECKS = {"quickstart.ipynb": check_quickstart, "sweep_and_montecarlo.ipynb": check_sweep_and_montecarlo,
