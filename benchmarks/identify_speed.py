@@ -105,7 +105,7 @@ def main(argv=None):
                    "max_rel_error": float(np.max(np.abs(x - truth) / np.abs(truth)))}
             runs.append(row)
             print(json.dumps(row), file=sys.stderr, flush=True)
-    out = {"command": cmd.replace(str(folder), "<logs>"), "free": FREE, "repeats": a.repeats,
+    out = {"command": cmd.replace(str(folder), "<logs>").replace(sys.executable, "python"), "free": FREE, "repeats": a.repeats,
            "median_wall_s": statistics.median(r["wall_s"] for r in runs), "runs": runs,
            "cpus": os.cpu_count()}
     print(json.dumps(out, indent=2))
