@@ -420,15 +420,12 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     out = a.out or Path("runs") / ("identify-study-quick" if a.quick else "identify-study")
     results = a.results or (out / "results.json" if a.quick else RESULTS)
-    if results.suffix != ".json":
-        print(f"error: --results {results}: must end in .json", file=sys.stderr)
-        return 2
-    if a.tune_steps is not None and a.tune_steps < 1:
-        print(f"error: --tune-steps {a.tune_steps}: must be at least 1", file=sys.stderr)
-        return 2
-    if out.exists() and not out.is_dir():
-        print(f"error: --out {out}: exists and is not a folder", file=sys.stderr)
-        return 2
+    for bad, why in ((results.suffix != ".json", f"--results {results}: must end in .json"),
+                     (a.tune_steps is not None and a.tune_steps < 1, f"--tune-steps {a.tune_steps}: must be at least 1"),
+                     (out.exists() and not out.is_dir(), f"--out {out}: exists and is not a folder")):
+        if bad:
+            print(f"error: {why}", file=sys.stderr)
+            return 2
     t0 = time.perf_counter()
     from sweeps.errors import UsageError
     try:

@@ -347,9 +347,10 @@ def test_gradients_wrt_gains(model, paper_nominal):
         return lambda g: jnp.sum(run(g, paper_nominal, x0)[1]) * DT
 
     # proposed: reverse mode vs central differences along d
+    from sweeps.engine.compile_options import fast              # the compile-bound programs' options
     gains = proposed.paper_gains()
     loss = loss_of(proposed.make())
-    value, grad = jax.jit(jax.value_and_grad(loss))(gains)
+    value, grad = jax.jit(jax.value_and_grad(loss), compiler_options=fast())(gains)
     leaves = jax.tree_util.tree_leaves(grad)
     assert np.isfinite(value) and all(np.all(np.isfinite(l)) for l in leaves)
     d = jax.tree_util.tree_map(lambda x: 1e-3 * jnp.abs(x) + 1e-3, gains)     # ≈ relative direction
@@ -362,7 +363,7 @@ def test_gradients_wrt_gains(model, paper_nominal):
     for name, ctrl, gains in [("pid", pid.make(), pid.paper_gains()),
                               ("smc", smc.make(smooth=True, smooth_width=0.05), smc.paper_gains()),
                               ("robust", robust.make(), robust.paper_gains())]:
-        _, dl = jax.jit(lambda g, t: jax.jvp(loss_of(ctrl), (g,), (t,)))(gains, gains)
+        _, dl = jax.jit(lambda g, t: jax.jvp(loss_of(ctrl), (g,), (t,)), compiler_options=fast())(gains, gains)
         assert np.isfinite(dl) and dl != 0, name
 
 

@@ -181,9 +181,12 @@ def test_jit_equals_eager(model):
     _close(_step(model, s, tau, 0.01, cur, method="rk4"), eager)
 
 
-def test_vmap_and_trailing_batch_equal_loop(model):
+def test_vmap_and_trailing_batch_equal_loop():
     """The same RK4 control period for 4 states: jax.vmap and the trailing-batch layout
-    (states stacked on a new last axis, broadcast_model(model, 1)) against a Python loop."""
+    (states stacked on a new last axis, broadcast_model(model, 1)) against a Python loop. On
+    the default preset cut to two links (the layouts do not depend on the arm's length; the
+    6-link arm cost 53 s of CI, mostly the eager loop)."""
+    model = two_link_model()
     rng = np.random.default_rng(2)
     states = random_states(rng, model.n_joints, 4)
     tau = jnp.asarray(rng.normal(size=(4, model.nv)) * 100.0)
@@ -248,9 +251,10 @@ def test_gradient_matches_finite_differences():
         x = integrators.rollout(with_params(model, theta), s0, tau, 0.01, 200, method="rk4")
         return x.p[2] + x.p[0] + jnp.dot(w, jnp.concatenate([x.nu, x.q, x.qd]))
 
+    from sweeps.engine.compile_options import fast              # the compile-bound programs' options
     theta0 = params_of(model)
-    grad = np.asarray(jax.jit(jax.grad(loss))(theta0))
-    f = jax.jit(loss)
+    grad = np.asarray(jax.jit(jax.grad(loss), compiler_options=fast())(theta0))
+    f = jax.jit(loss, compiler_options=fast())
     for i, name in enumerate(PARAMS):
         eps = 1e-5 * float(abs(theta0[i]))
         e = jnp.zeros(4).at[i].set(eps)

@@ -209,9 +209,10 @@ CHECKS = {"quickstart.ipynb": check_quickstart, "sweep_and_montecarlo.ipynb": ch
 # 20-minute budget): ardusub_bluerov2 compiles four ArduSub programs of the BlueROV2 (171 s on
 # the shared 2-core machine), realistic_plant its tuning and Monte Carlo of the realistic plant
 # (244 s in CI), sweep_and_montecarlo its sweep and Monte Carlo (73 s; the sweep and Monte Carlo
-# programs are checked by test_sweep.py and test_montecarlo.py). quickstart and tune_s2 run.
-# UVMS_SLOW_TESTS=1 runs them all.
-SLOW = {"ardusub_bluerov2.ipynb", "realistic_plant.ipynb", "sweep_and_montecarlo.ipynb"}
+# programs are checked by test_sweep.py and test_montecarlo.py), tune_s2 its tuning of S2 (123 s
+# in CI; the tuning programs and the CLI's outputs are checked by test_tuning.py). quickstart and
+# identify_tune run. UVMS_SLOW_TESTS=1 runs them all.
+SLOW = {"ardusub_bluerov2.ipynb", "realistic_plant.ipynb", "sweep_and_montecarlo.ipynb", "tune_s2.ipynb"}
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
