@@ -42,9 +42,11 @@ each step's command and wall time), e.g. to rebuild the results after a change o
 
 Settings of the logs and the fit, and why: the joints' PID of gains.toml (the defaults, sized
 for the Phoenix's arm, make the Alpha 5 chatter, and a replay cannot follow a chattering arm);
-the fit's grid --dt 0.01 = the control period (ArduSub's thruster commands change every period;
-a coarser grid holds every other one); the commands stamped one period after they were sent
-(the simulator applies the command of period k over period k + 1).
+the fit's grid --dt 0.01 = the control period (ArduSub's thruster commands change every period);
+each command stamped at the start of the period it acts over (trajectory.npz's thrust_cmd, the
+actuators' command of period k, acts over [t_k, t_k+1)), after a row of zeros at t = -1 s (the
+simulated thrusters start at rest: the replay's lag starts from that row); the DVL's rows carry the gyro's rates
+of the DVL's own measurement time (its delay before the row's instant).
 """
 
 from __future__ import annotations
@@ -129,13 +131,18 @@ def write_logger_files(traj: Path, folder: Path) -> dict:
         y = np.asarray(z[array], float)[:, sl]
         cols = cols or [f"{name[:-1] if name.endswith('s') else name}{j + 1}" for j in range(y.shape[1])]
         if table is None:                                  # commands: every control period, stamped
-            keep = np.ones(len(t), bool)                   # when they act (the simulator applies the
-            stamp = t + (t[1] - t[0])                      # command of period k over period k + 1)
+            keep, stamp = np.ones(len(t), bool), t         # at the start of the period they act over,
+            stamp, keep = np.r_[-1.0, t], np.r_[True, keep]   # after a row of the thrusters at rest
+            y = np.concatenate([np.zeros((1, y.shape[1])), y])  # before the flight (the plant starts there)
         else:                                              # a new sample where the held value changes
             d = y[:, DETECT.get(name, slice(None))]
             keep = np.r_[True, np.any(d[1:] != d[:-1], axis=1)]
             stamp = t - delays.get(table, 0.0)             # its measurement time
             keep &= stamp >= 0.0
+            if name == "dvl":                              # the gyro's p q r of that time, not the row's
+                lag = int(round(delays.get(table, 0.0) / (t[1] - t[0])))
+                y = y.copy()
+                y[lag:, 3:] = y[:len(y) - lag, 3:]
         with open(folder / f"{name}.csv", "w", newline="") as f:
             w = csv.writer(f)
             w.writerow(["time"] + cols)

@@ -5,7 +5,7 @@
     J, diverged, traj = api.run(m)                   # J (8,) numpy; traj: numpy Trajectory (T, ...)
     t = api.table(scenarios="S2", out="runs/t")      # t.out, t.rows (table1.csv as dicts)
 
-`simulate`, `table`, `sweep`, `montecarlo` and `tune` run the `uvms` command of the same name
+`simulate`, `table`, `sweep`, `montecarlo`, `tune` and `identify` run the `uvms` command of the same name
 in this process (`sweeps.cli.main`): keyword arguments are its flags with underscores
 (`beta_grid=0` is `--beta-grid 0`; True is a bare flag, False and None leave the flag out,
 lists and tuples are comma-joined, a dict is `k=v,...`, paths are strings). Each returns
@@ -32,7 +32,8 @@ from typing import Any, NamedTuple
 from .errors import UsageError
 
 __all__ = ["CommandError", "RunResult", "SimulateResult", "TableResult", "SweepResult", "MonteCarloResult",
-           "TuneResult", "argv", "mission", "run", "simulate", "table", "sweep", "montecarlo", "tune"]
+           "TuneResult", "IdentifyResult", "argv", "mission", "run", "simulate", "table", "sweep", "montecarlo", "tune",
+           "identify"]
 
 
 class CommandError(UsageError):
@@ -212,9 +213,9 @@ def _keep_matplotlib_backend():
                     plt.switch_backend(before)
 
 
-def _call(command: str, *positional, **flags):
-    """Run `uvms command ...` in process; returns (out Path, argv). CommandError on a
-    non-zero exit (KeyboardInterrupt on 130)."""
+def _call(command: str, *positional, ok=(0,), **flags):
+    """Run `uvms command ...` in process; returns (out Path, argv, exit status). CommandError
+    on an exit status not in `ok` (KeyboardInterrupt on 130)."""
     from . import cli
     args_ = argv(command, *positional, **flags)
     if flags.get("out") is None:
@@ -230,11 +231,11 @@ def _call(command: str, *positional, **flags):
         rc = cli.main(args_)
     if rc == 130:
         raise KeyboardInterrupt
-    if rc:
+    if rc not in ok:
         lines = [line for line in tee.buffer_.getvalue().splitlines() if line.strip()]
         msg = lines[-1] if lines else f"uvms {command} exited with status {rc}"
         raise CommandError(msg.removeprefix("error: "), args_, rc)
-    return Path(cli.build_parser().parse_args(args_).out), tuple(args_)
+    return Path(cli.build_parser().parse_args(args_).out), tuple(args_), rc
 
 
 def _value(text):
@@ -325,16 +326,31 @@ class TuneResult:
     argv: tuple
 
 
+@dataclasses.dataclass(frozen=True)
+class IdentifyResult:
+    """out; report: report.json (each parameter's prior, value, standard error and 95 %
+    interval, correlations above 0.95, fit % per channel on the training and held-out
+    experiments); model: the path of identified.toml (pass it as model= to any command);
+    better_than_prior: whether the identified model predicts the held-out experiments better
+    than the prior (the command's exit status 0 or 1; None without holdout=); units; argv."""
+    out: Path
+    report: dict
+    model: Path
+    better_than_prior: bool | None
+    units: dict
+    argv: tuple
+
+
 def simulate(**flags) -> SimulateResult:
     """`uvms simulate` (scenario=, controller=, gains=, duration=, uncertainty=, seed=, control_dt=,
     substeps=, delay=, sensors= (a path), out=, ...)."""
-    out, a = _call("simulate", **flags)
+    out, a, _ = _call("simulate", **flags)
     return SimulateResult(out=out, metrics=_json(out / "metrics.json"), units=_units(out), argv=a)
 
 
 def table(**flags) -> TableResult:
     """`uvms table` (scenarios=, controllers=, gains=, duration=, beta_grid=, beta=, out=, ...)."""
-    out, a = _call("table", **flags)
+    out, a, _ = _call("table", **flags)
     md = out / "table1.md"
     return TableResult(out=out, rows=read_csv(out / "table1.csv"), markdown=md.read_text() if md.exists() else "",
                        units=_units(out), argv=a)
@@ -343,21 +359,31 @@ def table(**flags) -> TableResult:
 def sweep(design, **flags) -> SweepResult:
     """`uvms sweep DESIGN.toml` (out= required; seeds=, chunk=, duration=, ...); rerunning
     the same call resumes."""
-    out, a = _call("sweep", design, **flags)
+    out, a, _ = _call("sweep", design, **flags)
     return SweepResult(out=out, rows=read_csv(out / "results.csv"), manifest=_json(out / "manifest.json"),
                        units=_units(out), argv=a)
 
 
 def montecarlo(**flags) -> MonteCarloResult:
     """`uvms montecarlo` (scenario=, controllers=, gains=, uncertainty=, samples=, seed=, out=, ...)."""
-    out, a = _call("montecarlo", **flags)
+    out, a, _ = _call("montecarlo", **flags)
     return MonteCarloResult(out=out, summary=_json(out / "summary.json"), samples=read_csv(out / "samples.csv"),
                             units=_units(out), argv=a)
 
 
 def tune(**flags) -> TuneResult:
     """`uvms tune` (scenario=, controller=, seeds=, steps=, lr=, free=, tie=, holdout=, out=, ...)."""
-    out, a = _call("tune", **flags)
+    out, a, _ = _call("tune", **flags)
     hist = out / "history.csv"
     return TuneResult(out=out, report=_json(out / "report.json"), gains=out / "gains.toml",
                       history=read_csv(hist) if hist.exists() else [], units=_units(out), argv=a)
+
+
+def identify(**flags) -> IdentifyResult:
+    """`uvms identify` (logs= a map file or log paths, model= or preset=, free=, fix=, holdout=,
+    arm=, dt=, segment=, loss=, starts=, max_iter=, channels=, out= required); a fit no better
+    than the prior on holdout= is a result (better_than_prior False), not an error."""
+    out, a, rc = _call("identify", ok=(0, 1), **flags)
+    return IdentifyResult(out=out, report=_json(out / "report.json"), model=out / "identified.toml",
+                          better_than_prior=(rc == 0) if flags.get("holdout") else None, units=_units(out),
+                          argv=a)

@@ -238,14 +238,28 @@ def test_trajectory_npz_of_simulate_reads_back(tmp_path):
     exp = logs.read_file(tmp_path / "run" / "trajectory.npz", n_joints=N_J, m_thrusters=M_T)
     assert exp.name == "run"
     f32 = lambda x: np.asarray(x, np.float32).astype(float)          # noqa: E731
-    np.testing.assert_allclose(exp["position"].y, f32(a["p"]), atol=0)
-    np.testing.assert_allclose(exp["quat"].y, tr["quat"].y, atol=1e-6)
-    np.testing.assert_allclose(exp["quat.meas"].y, tr["quat"].y, atol=1e-6)         # from meas_euler
+    # the run had sensors (meas_p differs from p): the measurements are the channels, the
+    # truth comes as ".true"
+    np.testing.assert_allclose(exp["position"].y, f32(a["meas_p"]), atol=0)
+    np.testing.assert_allclose(exp["position.true"].y, f32(a["p"]), atol=0)
+    np.testing.assert_allclose(exp["quat"].y, tr["quat"].y, atol=1e-6)               # from meas_euler
+    np.testing.assert_allclose(exp["quat.true"].y, tr["quat"].y, atol=1e-6)
+    np.testing.assert_allclose(exp["q"].y, f32(a["meas_q"]), atol=0)
+    # the commands acting over [t, t + dt): the actuators' commands, the delay already applied
     np.testing.assert_allclose(exp["thrust"].y, f32(a["thrust_cmd"]), atol=0)
     np.testing.assert_allclose(exp["thrust.applied"].y, f32(a["thrust"]), atol=0)
-    np.testing.assert_allclose(exp["wrench"].y, f32(a["tau_cmd"])[:, :6], atol=0)
-    np.testing.assert_allclose(exp["tau_q"].y, f32(a["tau_cmd"])[:, 6:], atol=0)
-    assert exp["position.meas"].name == "position"
+    np.testing.assert_allclose(exp["tau_q"].y, f32(a["tau_applied"])[:, 6:], atol=0)
+    assert "wrench" not in exp                                                       # thrusters drive it
+    assert exp["position.true"].name == "position"
+    # without sensors the measurements are the state: each channel once
+    plain = {k: v for k, v in a.items() if not k.startswith("meas_")}
+    plain.update(meas_p=a["p"], meas_euler=a["euler"], meas_nu=a["nu"], meas_q=a["q"])
+    (tmp_path / "clean").mkdir()
+    np.savez(tmp_path / "clean" / "trajectory.npz",
+             **{k: np.asarray(v, np.float32 if k != "t" else np.float64) for k, v in plain.items()})
+    exp = logs.read_file(tmp_path / "clean" / "trajectory.npz", n_joints=N_J, m_thrusters=M_T)
+    assert not any(k.endswith(".true") for k in exp.signals)
+    np.testing.assert_allclose(exp["position"].y, f32(a["p"]), atol=0)
 
 
 def test_npz_through_a_map(tmp_path):

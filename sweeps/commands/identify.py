@@ -22,6 +22,7 @@ from .flags import common
 
 DEFAULT_FREE = ("added_mass.u", "added_mass.v", "added_mass.w", "damping_quadratic.u", "damping_quadratic.v",
                 "damping_quadratic.w", "buoyancy")
+DT_DEFAULT, DT_RANGE = 0.02, (0.005, 0.05)     # --dt without commands; the auto --dt's range [s]
 EXAMPLES = """Examples (from the repository root; synthetic logs first, then the fit):
   uvms simulate --model tests/models/phoenix_2link.toml --scenario S1 --duration 8 --out runs/id-logs
   uvms identify --logs runs/id-logs/trajectory.npz --model tests/models/phoenix_2link.toml --free added_mass.u,added_mass.w,damping_quadratic.w,buoyancy --segment 2 --out runs/id
@@ -41,7 +42,8 @@ def add_parser(sub):
     common(e)
     e.add_argument("--logs", nargs="+", default=None, metavar="MAP|LOG",
                    help="a map file (TOML) naming every experiment's files, columns, units and frames, or one "
-                        "or more self-describing logs (.npz of uvms simulate, canonical wide .csv); "
+                        "or more self-describing logs (.npz of uvms simulate, canonical wide .csv), space- or "
+                        "comma-separated; "
                         "docs/formats.md#logs")
     e.add_argument("--data-root", default=None, help="where the map file's data files are (overrides its data_root)")
     e.add_argument("--free", default=None, metavar="A,B,...",
@@ -52,7 +54,10 @@ def add_parser(sub):
                    help="whole experiments kept out of the fit and predicted by it (fit %% vs the prior)")
     e.add_argument("--arm", default="angles", choices=("angles", "torques"),
                    help="the arm follows its logged joint angles (default) or is driven by logged joint torques")
-    e.add_argument("--dt", type=float, default=0.02, help="simulation grid step [s] (default 0.02)")
+    e.add_argument("--dt", type=float, default=None,
+                   help="simulation grid step [s] (default: the logged commands' period, within "
+                        f"{DT_RANGE[0]:g}-{DT_RANGE[1]:g} s; {DT_DEFAULT:g} s for unactuated logs); a command "
+                        "logged faster enters with its mean over each step")
     e.add_argument("--segment", type=float, default=2.0, help="multiple-shooting segment length [s] (default 2)")
     e.add_argument("--loss", default="l2", choices=("l2", "huber", "cauchy"), help="robust loss (default l2)")
     e.add_argument("--starts", type=int, default=1, help="multi-start: the prior and N-1 perturbations (default 1)")
@@ -78,11 +83,23 @@ def _read_logs(args, model):
     if not args.logs:
         raise UsageError("identify needs --logs MAP.toml (or .npz / .csv log files)")
     m = int(model.actuators.allocation.shape[-1]) or None
-    if len(args.logs) == 1 and args.logs[0].lower().endswith(".toml"):
-        return list(logs.read(args.logs[0], data_root=args.data_root, n_joints=model.n_joints, m_thrusters=m))
-    if any(p.lower().endswith(".toml") for p in args.logs):
+    paths = [p for a in args.logs for p in _names(a)]               # A B, or A,B (the Python API's lists)
+    if len(paths) == 1 and paths[0].lower().endswith(".toml"):
+        return list(logs.read(paths[0], data_root=args.data_root, n_joints=model.n_joints, m_thrusters=m))
+    if any(p.lower().endswith(".toml") for p in paths):
         raise UsageError("--logs: give one map file, or log files without a map, not both")
-    return [logs.read_file(p, n_joints=model.n_joints, m_thrusters=m) for p in args.logs]
+    return [logs.read_file(p, n_joints=model.n_joints, m_thrusters=m) for p in paths]
+
+
+def command_period(exps, model) -> float:
+    """The default grid step: the median period of the logged vehicle commands (thrust, or
+    wrench without thrusters) rounded to 0.1 ms, within DT_RANGE; DT_DEFAULT without any."""
+    import numpy as np
+    key = "thrust" if int(model.actuators.allocation.shape[-1]) else "wrench"
+    periods = [np.median(np.diff(e[key].t)) for e in exps if key in e and len(e[key].t) > 2]
+    if not periods:
+        return DT_DEFAULT
+    return float(np.clip(round(float(np.median(periods)), 4), *DT_RANGE))
 
 
 def _parse_fix(text, model):
@@ -100,7 +117,7 @@ def _parse_fix(text, model):
 def run(args) -> int:
     if not args.out:
         raise UsageError("identify needs --out DIR")
-    if args.dt <= 0 or args.segment < args.dt:
+    if (args.dt is not None and not args.dt > 0) or args.segment < (args.dt or 0.0) or not args.segment > 0:
         raise UsageError("--dt must be > 0 and --segment at least one step")
     if args.starts < 1 or args.max_iter < 1 or getattr(args, "compare_iter", 1) < 1:
         raise UsageError("--starts, --max-iter and --compare-iter must be >= 1")
@@ -123,6 +140,10 @@ def _run(args) -> int:
     model = resolve_model(args)
     exps = _read_logs(args, model)
     timing = {"read_s": time.perf_counter() - t_start}
+    if args.dt is None:
+        args.dt = command_period(exps, model)
+        if args.segment < args.dt:
+            raise UsageError(f"--segment {args.segment:g} is shorter than the grid step {args.dt:g} s")
     model, train, test, free, fix, hold, smoothing = _prepare(args, model, exps)
     t0 = time.perf_counter()
     try:

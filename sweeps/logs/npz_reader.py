@@ -1,11 +1,15 @@
 """Our own npz logs, read without a map (or through one, `field` naming an array):
 
-* `trajectory.npz` of `uvms simulate` (one time base `t`, SI, NED/FRD): the true state
-  position (p), quat, nu, q, qd; what the controller was given as `<channel>.meas` (meas_p,
-  meas_euler -> quat.meas, meas_nu, meas_q); the inputs as a real log carries them, commands:
-  thrust (thrust_cmd, with thrusters), wrench and tau_q (tau_cmd, split 6 + n); what was applied
-  as `<channel>.applied` (thrust, tau_applied). tau_cmd acts one control period later
-  (and K more with --delay K); tau_applied is the mean over the period that starts at t.
+* `trajectory.npz` of `uvms simulate` (one time base `t`, the control periods, SI, NED/FRD).
+  The channels are what a logger on the vehicle would have recorded: the measurements the
+  controller was given (meas_p, meas_euler -> quat, meas_nu, meas_q) and the commands that act
+  over the period [t, t + dt) (actuator_cmd, the --delay already applied: thrust with
+  thrusters, else wrench; tau_q the joint torques applied over the period, tau_applied). When
+  the run had sensors (a measurement differs from the state), the true state comes as well, as
+  `position.true`, `quat.true`, `nu.true`, `q.true` (not compared by `uvms identify` unless
+  --channels names them); without sensors the measurements are the state and come once. What
+  the actuators applied comes as `<channel>.applied` (thrust: the thrusters' lagged state at
+  t; wrench: the mean over the period).
 * an `experiment_to_npz` file: each signal with its own times, `t.<key>`, `y.<key>` (and
   `noise.<key>`), with `__experiment__` (JSON: name, source, per key its channel and source).
 
@@ -86,15 +90,31 @@ def _from_experiment_npz(path, z, n_joints, m_thrusters) -> Experiment:
     return Experiment(meta.get("name") or path.stem, sigs, source=str(path))
 
 
-# trajectory.npz of `uvms simulate`: key -> (array, columns (slice) or None, channel)
-TRAJECTORY = {
-    "position": ("p", None), "quat": ("quat", None), "nu": ("nu", None), "q": ("q", None), "qd": ("qd", None),
-    "position.meas": ("meas_p", None), "quat.meas": ("meas_euler", None), "nu.meas": ("meas_nu", None),
-    "q.meas": ("meas_q", None),
-    "thrust": ("thrust_cmd", None), "thrust.applied": ("thrust", None),
-    "wrench": ("tau_cmd", slice(0, 6)), "tau_q": ("tau_cmd", slice(6, None)),
-    "wrench.applied": ("tau_applied", slice(0, 6)), "tau_q.applied": ("tau_applied", slice(6, None)),
-}
+# trajectory.npz of `uvms simulate`: key -> (array, its columns: a slice, or "thrusters" /
+# "wrench" / "joints" for the actuator blocks of a model with or without thrusters)
+MEASURED = {"position": "meas_p", "quat": "meas_euler", "nu": "meas_nu", "q": "meas_q"}
+TRUE = {"position": "p", "quat": "quat", "nu": "nu", "q": "q"}
+INPUTS = {"thrust": ("actuator_cmd", "thrusters"), "wrench": ("actuator_cmd", "wrench"),
+          "tau_q": ("tau_applied", slice(6, None)),
+          "thrust.applied": ("actuator", "thrusters"), "wrench.applied": ("tau_applied", slice(0, 6))}
+_TRUTH_OF = {"meas_p": "p", "meas_nu": "nu", "meas_q": "q", "meas_euler": "euler"}
+
+
+def _had_sensors(z) -> bool:
+    """Whether a measurement of the run differs from the true state (sensors or noise on)."""
+    return any(m in z and t in z and not np.array_equal(z[m], z[t]) for m, t in _TRUTH_OF.items())
+
+
+def _columns(name, cols, z, m_thrusters):
+    """The slice of array `name` a key takes (None: the key does not apply to this model)."""
+    if not isinstance(cols, str):
+        return cols
+    m = m_thrusters if m_thrusters is not None else (z["thrust"].shape[1] if "thrust" in z else 0)
+    if cols == "thrusters":
+        return slice(0, m) if m else None
+    if cols == "wrench":
+        return None if m else slice(0, 6)
+    return slice(m if m else 6, None)
 
 
 def _from_trajectory(path, z, n_joints, m_thrusters) -> Experiment:
@@ -103,9 +123,15 @@ def _from_trajectory(path, z, n_joints, m_thrusters) -> Experiment:
             raise UsageError(f"{path}: no array {need!r}: neither a trajectory.npz of uvms simulate "
                              f"nor an experiment_to_npz file (arrays: {', '.join(sorted(z)[:8])})")
     t = np.asarray(z["t"], float)
+    sensed = _had_sensors(z)
+    keys = {k: (a, None) for k, a in (MEASURED if sensed else TRUE).items()}
+    if sensed:
+        keys.update({f"{k}.true": (a, None) for k, a in TRUE.items()})
+    keys["qd"] = ("qd", None)
+    keys.update({k: (a, _columns(a, c, z, m_thrusters)) for k, (a, c) in INPUTS.items()})
     sigs = {}
-    for key, (name, cols) in TRAJECTORY.items():
-        if name not in z:
+    for key, (name, cols) in keys.items():
+        if name not in z or (key in INPUTS and cols is None):
             continue
         y = np.asarray(z[name], float)
         y = y[:, None] if y.ndim == 1 else y

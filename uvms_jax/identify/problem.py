@@ -25,6 +25,9 @@ from .shooting import Obs, Problem
 COMPARED = ("position", "quat", "nu", "omega", "depth")      # + q, qd with arm "torques"
 CONT_SIGMA = 1e-4     # σ_c of the continuity residuals [m, rad, m/s, rad/s]: ~10x tighter than
                       # good navigation noise, so the segments join within the data's resolution
+PRE_ROLL = 2.0        # [s] of commands logged before the compared channels start that run the
+                      # actuators' lag into its state at the first segment (else: settled at c_0)
+TRUTH = ".true"       # key label of a simulator's true state (trajectory.npz with sensors)
 PAD = 8               # sample counts per segment padded to a multiple of this (fewer shapes)
 
 
@@ -134,8 +137,9 @@ def _cut(e: Experiment, ei, model, want, inp, k, n, h, L, segment, arm, smoothin
                          f"(a thrust curve in the map file)")
     if exact:                                                         # the caller's own list: keys as named
         used = [key for key in e.signals if key in want]
-    else:                                                             # "quat.imu": a second sensor
-        used = [key for key in e.signals if key.split(".")[0] in want]
+    else:                                  # "quat.imu": a second sensor; "position.true": a
+        used = [key for key in e.signals   # simulator's truth beside its measurements, not compared
+                if key.split(".")[0] in want and not key.endswith(TRUTH)]
     if not used:
         raise ValueError(f"{e.source or e.name}: none of the channels {', '.join(want)} to compare with")
     if arm == "angles" and n and "q" not in e:
@@ -146,9 +150,17 @@ def _cut(e: Experiment, ei, model, want, inp, k, n, h, L, segment, arm, smoothin
     if K < L:
         raise ValueError(f"{e.source or e.name}: {t_end - t_start:.3g} s of data, shorter than one segment ({segment} s)")
     t_grid = t_start + h * np.arange(K)
-    src = f"{inp}.applied" if f"{inp}.applied" in e else inp       # what was applied, where logged
-    u = replay.hold(e[src].t, e[src].y, t_grid) if src in e else np.zeros((K, k))
-    tq = replay.hold(e["tau_q"].t, e["tau_q"].y, t_grid) if (arm == "torques" and n and "tau_q" in e) else None
+    # the commands drive the replay (gains, limits and lag are the model's); what the actuators
+    # applied (".applied", after their lag) only where no command is logged
+    src = inp if inp in e else f"{inp}.applied"
+    pre = 0                       # pre-roll: the lag's state at t_start from the commands logged before
+    if src in e:
+        pre = int(np.floor(max(0.0, min(PRE_ROLL, t_start - e[src].t[0])) / h + 1e-9))
+        u = replay.hold(e[src].t, e[src].y, t_start + h * np.arange(-pre, K), h)
+    else:
+        u = np.zeros((K, k))
+    tq = (replay.hold(e["tau_q"].t, e["tau_q"].y, t_grid, h) if (arm == "torques" and n and "tau_q" in e)
+          else None)
     spline = replay.joint_spline(*held_changes(e["q"].t, e["q"].y), smoothing) if (arm == "angles" and n) else None
     sig = {c: (e[c], estimate_noise(e[c])) for c in used}
     n_seg = K // L
@@ -156,8 +168,8 @@ def _cut(e: Experiment, ei, model, want, inp, k, n, h, L, segment, arm, smoothin
     for s in range(n_seg):
         k0 = s * L
         t0 = t_start + k0 * h
-        drv = replay.make_drive(u[k0:k0 + L], None if tq is None else tq[k0:k0 + L], spline, t0, h, n)
-        segs.append(dict(exp=ei, k0=k0, t0=t0, drive=drv, next=float(s + 1 < n_seg),
+        drv = replay.make_drive(u[pre + k0:pre + k0 + L], None if tq is None else tq[k0:k0 + L], spline, t0, h, n)
+        segs.append(dict(exp=ei, k0=pre + k0, t0=t0, drive=drv, next=float(s + 1 < n_seg),
                          x0=_start_state(e, t0, spline, arm, n)))
         o = {}
         for c, (sg, sigma) in sig.items():

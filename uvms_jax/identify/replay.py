@@ -149,11 +149,27 @@ def simulate(model: Model, x0: State, tau_v, drive: Drive, h, current: Current |
 # --- preparing a drive from logged signals (numpy, outside the traced program) ----------
 
 
-def hold(t_sig, y_sig, t_grid):
-    """Zero-order hold: the latest sample at or before each grid time (the first before the
-    log starts); (N,), (N, k), (K,) -> (K, k)."""
-    i = np.searchsorted(t_sig, np.asarray(t_grid) + 1e-9, side="right") - 1
-    return np.asarray(y_sig)[np.clip(i, 0, len(t_sig) - 1)]
+def hold(t_sig, y_sig, t_grid, h=None):
+    """The logged input (N,), (N, k) on the grid t_grid (K,) -> (K, k): each sample held until
+    the next (zero-order hold, the first before the log starts), averaged over each grid step
+
+        u_k = (1/h) ∫_{t_k}^{t_k + h} y(t) dt,   h the grid step (default t_grid[1] − t_grid[0])
+
+    so a command logged faster than the grid enters with its mean over the step (not every
+    other sample), and a stamp a rounding error off a grid time moves u_k by that error's
+    share of the step only (float32 stamps are ~1e-6 s off the grid at t ~ 20 s)."""
+    t_sig, y_sig = np.asarray(t_sig, float), np.asarray(y_sig, float)
+    y_sig = y_sig[:, None] if y_sig.ndim == 1 else y_sig
+    t_grid = np.asarray(t_grid, float)
+    if h is None:
+        h = float(t_grid[1] - t_grid[0]) if len(t_grid) > 1 else 1.0
+    # I(t) = ∫_{t_0}^t y: piecewise linear, knots at the samples, y_0 held before t_0
+    I_knots = np.concatenate([np.zeros((1, y_sig.shape[1])), np.cumsum(y_sig[:-1] * np.diff(t_sig)[:, None], 0)])
+
+    def integral(t):
+        i = np.clip(np.searchsorted(t_sig, t, side="right") - 1, 0, len(t_sig) - 1)
+        return I_knots[i] + y_sig[i] * (t - t_sig[i])[:, None]
+    return (integral(t_grid + h) - integral(t_grid)) / h
 
 
 def joint_spline(t, q, smoothing=None):
