@@ -91,6 +91,26 @@ def test_params_round_trip(model):
         params.spec(model, ("current.x@nope",), ("e1",))
 
 
+def test_hydrodynamics_given_at_a_point_keep_their_couplings():
+    """The BlueROV2's added mass and damping are given at the hull CB (1 cm above B's origin):
+    setting their diagonal entries to those of a vehicle whose values at that point differ
+    (docs/examples/identify_study/bluerov2_true.toml) gives that vehicle's whole matrices,
+    couplings included (without them the fit biased the translational inertia by 45 %,
+    benchmarks/identify_accuracy.py); a full matrix (the test model's) moves its entry alone."""
+    root = Path(__file__).resolve().parents[1]
+    prior = U.load_preset("bluerov2_heavy_alpha5")
+    true = U.load_model_file(str(root / "docs" / "examples" / "identify_study" / "bluerov2_true.toml"))
+    names = [f"{k}.{a}" for k in ("added_mass", "damping_linear", "damping_quadratic") for a in "uvwpqr"]
+    rec = params.apply(prior, names, jnp.asarray([params.prior_value(true, n) for n in names]))
+    for f in ("added_mass", "damping_linear", "damping_quadratic"):
+        np.testing.assert_allclose(getattr(rec.vehicle, f), getattr(true.vehicle, f), atol=1e-5)
+        assert np.abs(np.asarray(getattr(prior.vehicle, f)) - np.asarray(getattr(true.vehicle, f))).max() > 1e-3
+    full = U.load_model_file(str(MODEL))
+    moved = params.apply(full, ["damping_quadratic.w"], jnp.asarray([1.0 + full.vehicle.damping_quadratic[2, 2]]))
+    d = np.asarray(moved.vehicle.damping_quadratic) - np.asarray(full.vehicle.damping_quadratic)
+    assert np.count_nonzero(d) == 1 and abs(d[2, 2] - 1.0) < 1e-3
+
+
 def test_noise_free_logs_recover_every_parameter(model, truth):
     exps = _experiments(model, truth, None)
     pb, layout, res, x = _fit(model, exps)

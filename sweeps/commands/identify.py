@@ -254,7 +254,10 @@ def _holdout(args, model, test, free, theta, fit, smoothing):
     except ValueError as e:
         raise UsageError(f"--holdout: {e}") from None
     held = lambda p: dataclasses.replace(p, free=jnp.zeros(p.n_params))
-    r_t = fit(held(pb_t), jnp.asarray(pb_t.spec().to_u(pb_t.prior))[None])
+    # θ at the identified values: the model carries most of them, the replay's inputs (thrust
+    # gains) only θ itself
+    theta_t = jnp.asarray([theta[free.index(n)] for n in shared])
+    r_t = fit(held(pb_t), jnp.asarray(pb_t.spec().to_u(theta_t))[None])
     r_p = fit(held(pb_p), jnp.asarray(pb_p.spec().to_u(pb_p.prior))[None])
     pred_t = solve.predicted_samples(pb_t, r_t)
     return ((pb_t, lay_t, pred_t), solve.fit_percent(pb_t, lay_t, pred_t),

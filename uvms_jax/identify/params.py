@@ -11,6 +11,12 @@ Names (axes u v w p q r = body X Y Z K M N, FRD; joints and thrusters 1-based):
                                M_RB[i, i] + M_A[i, i] on a log scale (mass stays the model's)
     damping_linear.u ... .r    D_L[i, i]      (tau_d = -D_L nu_r)
     damping_quadratic.u ... .r D_Q[i, i]      (tau_d = -D_Q |nu_r| o nu_r)
+        (each the diagonal entry about the origin of B. Hydrodynamics given at a point r
+        (added_mass_point, damping_point: M = Xᵀ diag(d) X, X = [[1, −S(r)], [0, 1]]) have
+        couplings that follow the translational entries: a translational parameter moves the
+        matrix along h hᵀ, h = M_prior[t, :] / M_prior[t, t] (= row t of X), so that
+        Xᵀ diag(d') X is reached exactly; a rotational one, or any entry of a matrix not of
+        that form, sets its diagonal entry alone)
     buoyancy                   W - B [N], the net weight (> 0 sinks); set through the volume
     cob.x | cob.y | cob.z      r_b [m] (with r_g fixed: the restoring moment arms r_g - r_b)
     thrust_gain | thrust_gain.j   scale of all / one thruster's force (or of the logged wrench
@@ -190,6 +196,26 @@ def _set(a, idx, value):
     return a.at[idx].set(jnp.asarray(value, a.dtype))
 
 
+HYDRO = ("added_mass", "damping_linear", "damping_quadratic")
+
+
+def _coupled_step(M, t, x, tol=1e-6):
+    """ΔM (6, 6) that moves the translational diagonal entry M[t, t] to x: (x − M[t, t]) h hᵀ
+    with h = e_t + A[t] in the rotational slots, A[t] = M[t, 3:] / M[t, t], where M has the
+    form Xᵀ D X of hydrodynamics given at a point (symmetric, and A = −S(r) skew on the
+    translational rows with M[t, t] ≠ 0); h = e_t otherwise (a full matrix: the entry alone).
+    Works on traced M (the choice is a `jnp.where`)."""
+    d3 = jnp.diagonal(M)[:3]
+    known = d3 != 0
+    A = jnp.where(known[:, None], M[:3, 3:] / jnp.where(known, d3, 1.0)[:, None], 0.0)
+    scale = jnp.max(jnp.abs(M)) + 1e-300
+    pair = known[:, None] & known[None, :]
+    shift_form = (jnp.all(jnp.abs(M - M.T) <= tol * scale)
+                  & jnp.all(jnp.where(pair, jnp.abs(A + A.T) <= tol * (1.0 + jnp.abs(A)), True)))
+    h = jnp.zeros(6, M.dtype).at[t].set(1.0).at[3:].set(jnp.where(shift_form, A[t], 0.0))
+    return (x - M[t, t]) * jnp.outer(h, h)
+
+
 def apply(model: Model, names, theta) -> Model:
     """The model with the named parameters set to θ (P,) (physical values; the currents and
     the thrust gains are inputs of the replay, left to `currents` and `gains`). Pure and
@@ -197,12 +223,19 @@ def apply(model: Model, names, theta) -> Model:
     v, arm, act = model.vehicle, model.arm, model.actuators
     V, A, C = {}, {}, {}
     get = lambda d, src, f: d.get(f, getattr(src, f))
+    hydro = [(k, name) for k, name in enumerate(names) if _split(name)[0] in HYDRO]
+    for k, name in sorted(hydro, key=lambda kn: AXES.index(_split(kn[1])[1]) >= 3):   # translations first
+        kind, sub, _ = _split(name)
+        i = AXES.index(sub)
+        if i < 3:
+            V[kind] = get(V, v, kind) + _coupled_step(getattr(v, kind), i, theta[k])
+        else:
+            V[kind] = _set(get(V, v, kind), (i, i), theta[k])
     for k, name in enumerate(names):
         kind, sub, exp = _split(name)
         x = theta[k]
-        if kind in ("added_mass", "damping_linear", "damping_quadratic"):
-            i = AXES.index(sub)
-            V[kind] = _set(get(V, v, kind), (i, i), x)
+        if kind in HYDRO:
+            continue
         elif kind == "buoyancy":
             # B = rho g V = W - (W - B)
             V["volume"] = (v.weight - x) / (model.rho * model.gravity)
