@@ -72,15 +72,15 @@ RESULTS = ROOT / "benchmarks" / "results" / "identify_study.json"
 PRIOR = "bluerov2_heavy_alpha5"
 CONTROLLER = "ardusub"
 CONTROL_DT = 0.01
-# the well-excited parameters of the BlueROV2 under these flights (lumped inertia and
-# combined drag of the moved axes, W - B, the thrusters' lag)
-FREE = ["added_mass.u", "added_mass.v", "added_mass.w", "added_mass.r", "damping_quadratic.u",
-        "damping_quadratic.v", "damping_quadratic.w", "damping_quadratic.r", "buoyancy", "time_constant"]
+# what the true vehicle changes: every axis's lumped inertia and quadratic damping, the linear
+# damping where the preset has one (surge, heave, pitch), W - B, the thrusters' lag
+FREE = ([f"added_mass.{a}" for a in "uvwpqr"] + ["damping_linear.u", "damping_linear.w", "damping_linear.q"]
+        + [f"damping_quadratic.{a}" for a in "uvwpqr"] + ["buoyancy", "time_constant"])
 TUNE_FREE = ["ATC_ANG_RLL_P", "ATC_ANG_PIT_P", "ATC_ANG_YAW_P", "ATC_RAT_RLL_P", "ATC_RAT_PIT_P", "ATC_RAT_YAW_P",
              "PSC_POSXY_P", "PSC_VELXY_P", "PSC_POSZ_P", "PSC_VELZ_P"]
 SETTINGS = {
     "full": dict(flights={"excitation_a": 1, "excitation_b": 2}, flight_duration=None,
-                 identify=dict(segment=2.0, dt=CONTROL_DT, max_iter=30),
+                 identify=dict(segment=2.0, dt=CONTROL_DT, max_iter=60),
                  tune=dict(seeds=4, steps=10, lr=0.1, holdout=8, time_limit=150, adjoint_clip=1000),
                  samples=32),
     "quick": dict(flights={"excitation_a": 1, "excitation_b": 2}, flight_duration=8.0,

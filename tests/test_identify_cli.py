@@ -6,6 +6,7 @@ the accuracy."""
 
 from __future__ import annotations
 
+import dataclasses
 import tomllib
 from pathlib import Path
 
@@ -20,11 +21,13 @@ from uvms_jax.identify import excitation, params
 
 MODEL = Path(__file__).parent / "models" / "phoenix_2link.toml"
 W_MINUS_B = 300.0                       # the true net weight [N] (the model's is another)
+REVERSE = 0.8                           # the true actuators give 0.8 of a negative command
 
 
 @pytest.fixture(scope="module")
 def logs(tmp_path_factory):
-    """Two 3 s logs (e1 fitted, e2 held out) of the model with W − B = 300 N."""
+    """Two 3 s logs (e1 fitted, e2 held out) of the model with W − B = 300 N whose actuators
+    give REVERSE x a negative command; the logs carry the commands."""
     folder = tmp_path_factory.mktemp("id-logs")
     with jax.enable_x64(True):
         model = U.load_model_file(str(MODEL))
@@ -34,20 +37,22 @@ def logs(tmp_path_factory):
         paths = []
         for i in (1, 2):
             sch = excitation.schedule(model, duration=3.0, h=0.04, level=0.9, seed=i)
-            exp = excitation.synthesize(truth, sch, sensors, seed=10 + i, name=f"e{i}")
+            plant = dataclasses.replace(sch, u=np.where(sch.u < 0, REVERSE * sch.u, sch.u))
+            exp = excitation.synthesize(truth, plant, sensors, seed=10 + i, name=f"e{i}")
+            exp.signals[sch.kind] = dataclasses.replace(exp[sch.kind], y=sch.u)
             paths.append(str(experiment_to_npz(exp, folder / f"e{i}.npz")))
     return paths
 
 
 def test_identify_writes_a_model_the_other_commands_read(logs, tmp_path):
     out = tmp_path / "fit"
-    r = api.identify(logs=logs, model=str(MODEL), free="buoyancy", holdout="e2", segment=1.2, max_iter=8,
+    r = api.identify(logs=logs, model=str(MODEL), free="buoyancy,thrust_asymmetry", holdout="e2", segment=1.2, max_iter=8,
                      compare_iter=2, out=str(out), quiet=True)
     assert r.argv[:3] == ("identify", "--logs", ",".join(logs))
     p = r.report["parameters"]["buoyancy"]
     assert abs(p["value"] - W_MINUS_B) < 5 * p["std"] + 1.0, p                     # the truth, within its error
-    lo, hi = p["ci95"]
-    assert lo < p["value"] < hi
+    a = r.report["parameters"]["thrust_asymmetry"]
+    assert abs(a["value"] - REVERSE) < 0.02 and a["ci95"][0] < REVERSE < a["ci95"][1], a
     assert r.report["info"]["dt"] == pytest.approx(0.04)                            # the commands' period
     assert r.better_than_prior is True                                              # exit status 0
     assert np.mean(list(r.report["fit"]["holdout"].values())) > np.mean(list(r.report["fit"]["holdout_prior"].values()))

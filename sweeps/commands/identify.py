@@ -29,8 +29,8 @@ EXAMPLES = """Examples (from the repository root; synthetic logs first, then the
   uvms simulate --model runs/id/identified.toml --scenario S1 --duration 8 --out runs/id-check
 
 Parameters: added_mass.u..r (lumped inertia M_RB + M_A per axis), damping_linear.u..r,
-damping_quadratic.u..r, buoyancy (W - B), cob.x|y|z, thrust_gain[.j], time_constant[.j],
-friction.j, friction_coulomb.j, payload, current.x|y|z@EXPERIMENT.
+damping_quadratic.u..r, buoyancy (W - B), cob.x|y|z, thrust_gain[.j], thrust_asymmetry[.j] (reverse /
+forward gain), time_constant[.j], friction.j, friction_coulomb.j, payload, current.x|y|z@EXPERIMENT.
 Log formats: docs/formats.md#logs"""
 
 

@@ -14,7 +14,7 @@ import numpy as np
 from ..errors import UsageError
 from ..output import write_json
 
-NOT_IN_MODEL = ("thrust_gain", "payload", "current")     # reported, not representable in a model file
+NOT_IN_MODEL = ("thrust_gain", "thrust_asymmetry", "payload", "current")     # reported, not representable in a model file
 
 
 def _fmt(x) -> str:

@@ -21,6 +21,9 @@ Names (axes u v w p q r = body X Y Z K M N, FRD; joints and thrusters 1-based):
     cob.x | cob.y | cob.z      r_b [m] (with r_g fixed: the restoring moment arms r_g - r_b)
     thrust_gain | thrust_gain.j   scale of all / one thruster's force (or of the logged wrench
                                without thrusters) [-]
+    thrust_asymmetry[.j]       reverse / forward gain of all / one thruster: a negative command
+                               gives g r u, a positive one g u [-] (1 symmetric; a T200 at 16 V
+                               gives ~0.8 in reverse)
     time_constant | time_constant.j   first-order lag of all / one vehicle actuator [s]
     friction.j | friction_coulomb.j   viscous [N m s] / Coulomb [N m] friction of joint j
     payload                    a point mass at the tool frame [kg]
@@ -47,8 +50,8 @@ from ..types import Model
 
 AXES = "uvwpqr"
 XYZ = "xyz"
-_LOG_IF_POSITIVE = ("damping_linear", "damping_quadratic", "thrust_gain", "time_constant", "friction",
-                    "friction_coulomb")
+_LOG_IF_POSITIVE = ("damping_linear", "damping_quadratic", "thrust_gain", "thrust_asymmetry", "time_constant",
+                    "friction", "friction_coulomb")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -123,7 +126,7 @@ def prior_value(model: Model, name: str) -> float:
     if kind == "current":
         _index(name, sub, XYZ)
         return 0.0
-    if kind == "thrust_gain":
+    if kind in ("thrust_gain", "thrust_asymmetry"):
         _index(name, sub, n=_n_vehicle_actuators(model))
         return 1.0
     if kind == "time_constant":
@@ -143,7 +146,7 @@ def prior_value(model: Model, name: str) -> float:
             raise ValueError(f"parameter {name!r}: this model has no arm")
         return 0.0
     raise ValueError(f"unknown parameter {name!r} (added_mass.u, damping_linear.w, damping_quadratic.p, buoyancy, "
-                     f"cob.z, thrust_gain, time_constant, friction.1, friction_coulomb.1, payload, current.x@EXP)")
+                     f"cob.z, thrust_gain, thrust_asymmetry, time_constant, friction.1, friction_coulomb.1, payload, current.x@EXP)")
 
 
 def spec(model: Model, names, experiments=(), log_scale=False) -> Spec:
@@ -255,15 +258,18 @@ def apply(model: Model, names, theta) -> Model:
 
 
 def gains(model: Model, names, theta):
-    """Input gains g (k,) of the vehicle actuators from the thrust_gain entries of θ (ones where
-    not named): the replay applies g o f to the logged thrusts f (m,) or wrench (6,)."""
+    """Input gains (2, k) of the vehicle actuators: row 0 the gains g from the thrust_gain
+    entries of θ, row 1 the reverse ratios r from the thrust_asymmetry entries (ones where not
+    named); the replay applies g u (u ≥ 0) or g r u (u < 0) to the logged thrusts (m,) or
+    wrench (6,) (`replay.scaled`)."""
     k = _n_vehicle_actuators(model)
-    g = jnp.ones(k, theta.dtype)
+    g = jnp.ones((2, k), theta.dtype)
     for i, name in enumerate(names):
         kind, sub, _ = _split(name)
-        if kind == "thrust_gain":
+        if kind in ("thrust_gain", "thrust_asymmetry"):
+            row = 0 if kind == "thrust_gain" else 1
             j = _index(name, sub, n=k)
-            g = g * theta[i] if j is None else g.at[j].multiply(theta[i])
+            g = g.at[row].multiply(theta[i]) if j is None else g.at[row, j].multiply(theta[i])
     return g
 
 

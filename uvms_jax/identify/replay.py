@@ -2,7 +2,8 @@
 
 The vehicle is driven by the logged thrusts f (m,) [N] (models with thrusters) or body wrench
 (6,) [N, N m], replayed piecewise constant (zero-order hold on the simulation grid), scaled by
-the fitted gains g and passed through the actuators' first-order lag:
+the fitted gains g (and reverse ratios r: c = g r u where u < 0) and passed through the
+actuators' first-order lag:
 
     a_{k+1} = c_k + (a_k − c_k) e^{−h/T},   ā_k = c_k + (a_k − c_k) β,   c_k = g ∘ u_k
     τ_v,k = T_alloc ā_k (thrusters)  or  ā_k (wrench)          (`actuators.lag_factors`)
@@ -102,12 +103,20 @@ def _lag_factors(model: Model, h):
     return e, beta
 
 
+def scaled(u, gain):
+    """The actuator commands c of held inputs u (K, k): g ∘ u with gains g (k,), or with
+    (2, k) gains [g; r] the asymmetric g ∘ u (u ≥ 0), g ∘ r ∘ u (u < 0) (`params.gains`)."""
+    if gain.ndim == 1:
+        return u * gain[None, :]
+    return u * gain[0][None, :] * jnp.where(u < 0, gain[1][None, :], 1.0)
+
+
 def lag_start(model: Model, u, gain, h, k0):
     """The actuator state a (k,) at grid step k0 of a run whose held inputs are u (K, k): the
     lag run from a_0 = c_0 (settled) over steps 0..k0−1 (a masked scan over all K steps, so k0
     may be traced)."""
     e, _ = _lag_factors(model, h)
-    c = u * gain[None, :]
+    c = scaled(u, gain)
 
     def step(a, x):
         k, c_k = x
@@ -118,10 +127,10 @@ def lag_start(model: Model, u, gain, h, k0):
 
 def applied_force(model: Model, u, gain, h, a0=None):
     """τ_v (K, 6) of the vehicle over each step from the held inputs u (K, k) through gains
-    g (k,) and the actuators' lag (module notes), from the actuator state a0 (k,) (None: settled
+    g (k,) or (2, k) (`scaled`) and the actuators' lag (module notes), from the actuator state a0 (k,) (None: settled
     at the first command)."""
     e, beta = _lag_factors(model, h)
-    c = u * gain[None, :]
+    c = scaled(u, gain)
 
     def step(a, c_k):
         return actuators.lag(a, c_k, e), actuators.lag(a, c_k, beta)
