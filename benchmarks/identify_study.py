@@ -12,9 +12,8 @@ lag changed), two excitation flights `excitation_a.toml` / `excitation_b.toml`, 
 1. logs: `uvms simulate` of the true vehicle flying each excitation mission under ArduSub
    (`--controller ardusub`, 100 Hz, the sensors file, seeds 1 and 2); each run's
    trajectory.npz is then written as a logger's files, one CSV per sensor at its own rate
-   (the held repeats of the controller's view dropped, each sample stamped at its
-   measurement time): usbl.csv, ahrs.csv, dvl.csv, gyro.csv, joints.csv, thrusters.csv (the
-   commands). The simulator's true state is not written.
+   (the held repeats dropped, each sample stamped at its measurement time): usbl.csv,
+   ahrs.csv, dvl.csv, gyro.csv, joints.csv, thrusters.csv. The true state is not written.
 2. identify: `uvms identify --logs logs.toml --preset bluerov2_heavy_alpha5 --free ...
    --holdout excitation_b` (a fit of flight A, flight B predicted).
 3. tune: `uvms tune --controller ardusub --mission task.toml` with the same settings on the
@@ -40,13 +39,10 @@ each step's command and wall time), e.g. to rebuild the results after a change o
     python benchmarks/identify_study.py --tune-steps 40 --out runs/identify-study-tune40 \
         --results benchmarks/results/identify_study_tune40.json --resume --no-notebook
 
-Settings of the logs and the fit, and why: the joints' PID of gains.toml (the defaults, sized
-for the Phoenix's arm, make the Alpha 5 chatter, and a replay cannot follow a chattering arm);
-the fit's grid --dt 0.01 = the control period (ArduSub's thruster commands change every period);
-each command stamped at the start of the period it acts over (trajectory.npz's thrust_cmd, the
-actuators' command of period k, acts over [t_k, t_k+1)), after a row of zeros at t = -1 s (the
-simulated thrusters start at rest: the replay's lag starts from that row); the DVL's rows carry the gyro's rates
-of the DVL's own measurement time (its delay before the row's instant).
+Settings, and why: the joints' PID of gains.toml (the defaults make the Alpha 5 chatter, and
+a replay cannot follow a chattering arm); --dt 0.01, the commands' period; each command stamped
+at the start of the period it acts over, after a row of zeros at t = -1 s (the simulated
+thrusters start at rest); the DVL's rows carry the gyro's rates of the DVL's measurement time.
 """
 
 from __future__ import annotations
@@ -130,10 +126,8 @@ def write_logger_files(traj: Path, folder: Path) -> dict:
     for name, cols, array, sl, table in LOGGER:
         y = np.asarray(z[array], float)[:, sl]
         cols = cols or [f"{name[:-1] if name.endswith('s') else name}{j + 1}" for j in range(y.shape[1])]
-        if table is None:                                  # commands: every control period, stamped
-            keep, stamp = np.ones(len(t), bool), t         # at the start of the period they act over,
-            stamp, keep = np.r_[-1.0, t], np.r_[True, keep]   # after a row of the thrusters at rest
-            y = np.concatenate([np.zeros((1, y.shape[1])), y])  # before the flight (the plant starts there)
+        if table is None:        # commands, stamped at the start of the period they act over, after
+            stamp, keep, y = np.r_[-1.0, t], np.ones(len(t) + 1, bool), np.r_[np.zeros((1, y.shape[1])), y]
         else:                                              # a new sample where the held value changes
             d = y[:, DETECT.get(name, slice(None))]
             keep = np.r_[True, np.any(d[1:] != d[:-1], axis=1)]
@@ -141,8 +135,7 @@ def write_logger_files(traj: Path, folder: Path) -> dict:
             keep &= stamp >= 0.0
             if name == "dvl":                              # the gyro's p q r of that time, not the row's
                 lag = int(round(delays.get(table, 0.0) / (t[1] - t[0])))
-                y = y.copy()
-                y[lag:, 3:] = y[:len(y) - lag, 3:]
+                y[lag:, 3:] = y[:len(y) - lag, 3:].copy()
         with open(folder / f"{name}.csv", "w", newline="") as f:
             w = csv.writer(f)
             w.writerow(["time"] + cols)
