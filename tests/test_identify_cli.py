@@ -17,7 +17,7 @@ import pytest
 import uvms_jax as U
 from sweeps import api
 from sweeps.logs import experiment_to_npz
-from uvms_jax.identify import excitation, params
+from uvms_jax.identify import excitation, params, replay
 
 MODEL = Path(__file__).parent / "models" / "phoenix_2link.toml"
 W_MINUS_B = 300.0                       # the true net weight [N] (the model's is another)
@@ -34,11 +34,11 @@ def logs(tmp_path_factory):
         truth = params.apply(model, ["buoyancy"], np.array([W_MINUS_B]))
         sensors = {"position": {"rate": 10.0, "noise": 0.01}, "quat": {"rate": 25.0, "noise": 0.002},
                    "q": {"rate": 25.0, "noise": 0.0}}
-        paths = []
+        paths, run = [], jax.jit(replay.simulate, static_argnames="arm")       # one compile for both
         for i in (1, 2):
             sch = excitation.schedule(model, duration=3.0, h=0.04, level=0.9, seed=i)
             plant = dataclasses.replace(sch, u=np.where(sch.u < 0, REVERSE * sch.u, sch.u))
-            exp = excitation.synthesize(truth, plant, sensors, seed=10 + i, name=f"e{i}")
+            exp = excitation.synthesize(truth, plant, sensors, seed=10 + i, name=f"e{i}", run=run)
             exp.signals[sch.kind] = dataclasses.replace(exp[sch.kind], y=sch.u)
             paths.append(str(experiment_to_npz(exp, folder / f"e{i}.npz")))
     return paths

@@ -22,7 +22,7 @@ from .flags import common
 
 DEFAULT_FREE = ("added_mass.u", "added_mass.v", "added_mass.w", "damping_quadratic.u", "damping_quadratic.v",
                 "damping_quadratic.w", "buoyancy")
-DT_DEFAULT, DT_RANGE = 0.02, (0.005, 0.05)     # --dt without commands; the auto --dt's range [s]
+DT_DEFAULT, DT_RANGE = 0.02, (0.02, 0.05)      # --dt without commands; the auto --dt's range [s]
 EXAMPLES = """Examples (from the repository root; synthetic logs first, then the fit):
   uvms simulate --model tests/models/phoenix_2link.toml --scenario S1 --duration 8 --out runs/id-logs
   uvms identify --logs runs/id-logs/trajectory.npz --model tests/models/phoenix_2link.toml --free added_mass.u,added_mass.w,damping_quadratic.w,buoyancy --segment 2 --out runs/id
