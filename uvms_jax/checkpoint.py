@@ -15,6 +15,9 @@ With `levels` L:
 
 `policy` (a `jax.checkpoint_policies` entry) applies to the checkpoint around each period,
 e.g. `save_only_these_names(...)` keeps named values (random draws) instead of recomputing them.
+Every checkpoint wraps a scan body, where XLA cannot merge the recomputation into the forward
+pass, so they are taken with prevent_cse=False (no optimization barriers around the
+recomputed period: the S2 tuning gradient, 10 s, 8 seeds: 1.14 -> 1.01 s).
 
 Padding periods (when the segment sizes multiply to more than T) run the body and
 discard its result (the carry passes through unchanged); xs is padded by continuing its
@@ -58,7 +61,7 @@ def checkpointed_scan(body, carry0, xs, levels: int = 1, policy=None):
     if levels <= 0:
         return jax.lax.scan(body, carry0, xs)
     if levels == 1:
-        return jax.lax.scan(jax.checkpoint(body, policy=policy), carry0, xs)
+        return jax.lax.scan(jax.checkpoint(body, policy=policy, prevent_cse=False), carry0, xs)
     steps = jax.tree_util.tree_leaves(xs)[0].shape[0]
     sizes = segment_sizes(steps, levels)
     total = math.prod(sizes)
@@ -71,9 +74,9 @@ def checkpointed_scan(body, carry0, xs, levels: int = 1, policy=None):
         keep = i < steps                                               # padding: carry passes through
         return jax.tree_util.tree_map(lambda a, b: jnp.where(keep, a, b), new, c), y
 
-    fn = jax.checkpoint(masked, policy=policy)
+    fn = jax.checkpoint(masked, policy=policy, prevent_cse=False)
     for _ in sizes[:-1]:                                               # one checkpointed scan per level
-        fn = jax.checkpoint(lambda c, x, inner=fn: jax.lax.scan(inner, c, x))
+        fn = jax.checkpoint(lambda c, x, inner=fn: jax.lax.scan(inner, c, x), prevent_cse=False)
     # leading axes, outermost first: (sizes[-1], ..., sizes[0]) periods
     shape = tuple(reversed(sizes))
     nested = jax.tree_util.tree_map(lambda x: x.reshape(shape + x.shape[1:]), (index, xs))

@@ -110,10 +110,20 @@ def _unroll(x) -> bool:
     return (UNROLL_BATCHED and jnp.ndim(x) > 1) or not isinstance(x, jax.core.Tracer)
 
 
-def _scan(f, carry, xs, reverse=False, unroll=False):
-    """`lax.scan(f, carry, xs, reverse=reverse)`, or with `unroll` the same as a Python loop
-    over the leading axis (outputs stacked)."""
+# Reverse mode through a rolled scan stores each residual of its body per link, one small
+# kernel (a dynamic-update-slice) apiece: ~140 a link in the outward pass, most of the ~12,000
+# kernels of one period of the tuning gradient. The differentiated passes (outward pass,
+# RNEA) are rolled with `remat`: each link body in `jax.checkpoint`, so reverse mode keeps
+# only a link's inputs and recomputes the body in the backward loop over the links (S2
+# gradient, 10 s, 8 seeds: 1.14 -> 0.83 s). Undifferentiated, a checkpoint is its body.
+
+
+def _scan(f, carry, xs, reverse=False, unroll=False, remat=False):
+    """`lax.scan(f, carry, xs, reverse=reverse)` (with `remat`, of `jax.checkpoint(f)`), or
+    with `unroll` the same as a Python loop over the leading axis (outputs stacked)."""
     if not unroll:
+        if remat:                        # inside a scan: no recomputation to keep apart (prevent_cse)
+            f = jax.checkpoint(f, prevent_cse=False)
         return jax.lax.scan(f, carry, xs, reverse=reverse)
     n = jax.tree_util.tree_leaves(xs)[0].shape[0]
     ys = [None] * n
@@ -200,7 +210,7 @@ def _bodies(model: Model, state: State, current: Current | None):
     xs["q"], xs["qd"] = state.q, state.qd * jnp.ones_like(state.q)
     one = jnp.ones_like(state.nu[0])
     carry0 = (v, k * one, vc * one, ac * one)
-    _, links = _scan(link, carry0, xs, unroll=_unroll(state.nu))
+    _, links = _scan(link, carry0, xs, unroll=_unroll(state.nu), remat=True)
     return vehicle, links
 
 
@@ -229,8 +239,8 @@ def _rnea(bodies, zeta_dot):
 
     a0b = a0 * jnp.ones_like(f0)
     unroll = _unroll(zeta_dot)
-    _, f = _scan(outward, a0b, (links, a_j), unroll=unroll)
-    f_up, tau_q = _scan(inward, jnp.zeros_like(f[0]), (links, f), reverse=True, unroll=unroll)
+    _, f = _scan(outward, a0b, (links, a_j), unroll=unroll, remat=True)
+    f_up, tau_q = _scan(inward, jnp.zeros_like(f[0]), (links, f), reverse=True, unroll=unroll, remat=True)
     return jnp.concatenate([f0 + f_up, tau_q * jnp.ones_like(f_up[:1])])
 
 
