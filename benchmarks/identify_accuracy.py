@@ -29,7 +29,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import sys
 import tempfile
 import time
@@ -37,6 +36,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
 
 TRUE_MODEL = ROOT / "docs" / "examples" / "identify_study" / "bluerov2_true.toml"
 PRIOR = "bluerov2_heavy_alpha5"
@@ -112,14 +112,8 @@ def main(argv=None):
         t0 = time.perf_counter()
         paths, true, v_rms = make_logs(folder, a.duration)
         t_logs = time.perf_counter() - t0
-        cmd = [sys.executable, "-m", "sweeps.cli", "identify", "--logs", *map(str, paths), "--holdout", "e3",
-               "--preset", PRIOR, "--free", ",".join(FREE), "--quiet", "--out", str(folder / "fit"), *a.extra.split()]
-        t0 = time.perf_counter()
-        p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
-        wall = time.perf_counter() - t0
-        if p.returncode not in (0, 1):
-            raise SystemExit(f"uvms identify failed ({p.returncode}): {p.stderr[-2000:]}")
-        rep = json.loads((folder / "fit" / "report.json").read_text())
+        from identify_speed import run_once                 # the same fresh-process run
+        wall, rep, cmd = run_once(paths, PRIOR, folder / "fit", ["--holdout", "e3", *a.extra.split()], free=FREE)
         from sweeps import logs
         held = logs.read_file(paths[2], n_joints=true.n_joints, m_thrusters=8)
     prior = io.load_preset(PRIOR)
@@ -149,14 +143,14 @@ def main(argv=None):
                 sig = np.broadcast_to(np.asarray(SENSORS[ch]["noise"], float), (y.shape[1],))
                 for j, nm in enumerate({"nu": AXES, "omega": "pqr", "position": "xyz"}[ch]):
                     ceiling[f"{ch}.{nm}"] = float(100 * (1 - sig[j] / np.std(y[:, j])))
-    out = {"command": " ".join(cmd).replace(str(folder), "<logs>").replace(sys.executable, "python"),
+    out = {"command": cmd.replace(str(folder), "<logs>").replace(sys.executable, "python"),
            "duration_s": a.duration, "free": FREE, "well_excited": WELL,
            "median_rel_error_well": float(np.median(errs)), "max_rel_error_well": float(np.max(errs)),
            "inside95": float(np.mean([rows[n]["inside95"] for n in FREE])), "parameters": rows,
            "v_rms": v_rms.tolist(), "fit_holdout": rep["fit"].get("holdout"),
            "fit_holdout_prior": rep["fit"].get("holdout_prior"), "fit_noise_ceiling": ceiling,
            "iterations": rep["info"]["iterations"], "converged": rep["info"]["converged"], "s2": rep["s2"],
-           "exit_status": p.returncode, "identify_wall_s": wall, "logs_s": t_logs, "cpus": os.cpu_count(),
+           "identify_wall_s": wall, "logs_s": t_logs, "cpus": os.cpu_count(),
            "load": os.getloadavg()}
     print(json.dumps({k: v for k, v in out.items() if k != "parameters"}, indent=1))
     for k in FREE + list(d_true):

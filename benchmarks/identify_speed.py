@@ -67,10 +67,11 @@ def make_logs(folder: Path, preset: str, duration=60.0, h=0.01, seed=0):
     return paths, truth
 
 
-def run_once(paths, preset, out: Path, extra=()):
-    """(wall s, report.json) of one `uvms identify` in a fresh process, no compilation cache."""
+def run_once(paths, preset, out: Path, extra=(), free=FREE):
+    """(wall s, report.json, command) of one `uvms identify` in a fresh process, no compilation
+    cache; exit status 1 (no better than the prior on --holdout) is a result."""
     cmd = [sys.executable, "-m", "sweeps.cli", "identify", "--logs", *map(str, paths), "--preset", preset,
-           "--free", ",".join(FREE), "--no-cache", "--quiet", "--out", str(out), *extra]
+           "--free", ",".join(free), "--no-cache", "--quiet", "--out", str(out), *extra]
     env = dict(os.environ, UVMS_NO_CACHE="1")
     t0 = time.perf_counter()
     p = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
