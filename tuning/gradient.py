@@ -14,9 +14,10 @@ period, so the backward pass keeps only the scan carry per step and recomputes t
 L·T^(1/L) carries, one more forward sweep per level); 0 keeps everything. Each period
 keeps its measurement-noise draws (a checkpoint policy) instead of rerunning the random
 generator, and the forward dynamics are differentiated by the implicit-function theorem
-on RNEA (`uvms_jax.dynamics`), not through the ABA. At 50 s on the 2-core CPU one level
-costs ~4.9× the loss-only forward pass in time and ~130× in memory, three levels ~7.3× and
-~3.3× (benchmarks/tune_cost.py).
+on RNEA (`uvms_jax.dynamics`), not through the ABA; inside a period the arm's link bodies
+are checkpointed too. At 50 s, 8 seeds, on the 2-core CPU one level costs 4.78× the
+loss-only forward pass in time and 235× in memory (benchmarks/results/tune_cost_reverse.json;
+`python benchmarks/tune_cost.py` measures every level).
 "forward": P Jacobian-vector products (one per parameter, vmapped, `jax.jvp`) — no
 stored trajectory at all; cheaper than reverse only for a handful of parameters (tied
 gains).
