@@ -150,8 +150,8 @@ def _cut(e: Experiment, ei, model, want, inp, k, n, h, L, segment, arm, smoothin
     if K < L:
         raise ValueError(f"{e.source or e.name}: {t_end - t_start:.3g} s of data, shorter than one segment ({segment} s)")
     t_grid = t_start + h * np.arange(K)
-    # the commands drive the replay (gains, limits and lag are the model's); what the actuators
-    # applied (".applied", after their lag) only where no command is logged
+    # the commands drive the replay (the fitted gains and the model's lag act on them); what the
+    # actuators applied (".applied", after their lag) only where no command is logged
     src = inp if inp in e else f"{inp}.applied"
     pre = 0                       # pre-roll: the lag's state at t_start from the commands logged before
     if src in e:
