@@ -85,14 +85,11 @@ def make_logs(folder: Path, duration: float, h=0.01):
     return paths, true, np.sqrt(np.mean(np.concatenate(speeds) ** 2, axis=0))
 
 
-def derived(model_values: dict, rigid, v_rms) -> dict:
-    """Lumped inertia and combined drag per axis from the parameter values."""
-    out = {}
-    for i, a in enumerate(AXES):
-        out[f"inertia.{a}"] = rigid[i] + model_values[f"added_mass.{a}"]
-        out[f"drag.{a}"] = model_values.get(f"damping_linear.{a}", model_values.get(f"_dl.{a}", 0.0)) \
-            + model_values[f"damping_quadratic.{a}"] * v_rms[i]
-    return out
+def derived(values, rigid, v_rms) -> dict:
+    """Lumped inertia and combined drag per axis; values(name) -> a parameter's value."""
+    return {**{f"inertia.{a}": rigid[i] + values(f"added_mass.{a}") for i, a in enumerate(AXES)},
+            **{f"drag.{a}": values(f"damping_linear.{a}") + values(f"damping_quadratic.{a}") * v_rms[i]
+               for i, a in enumerate(AXES)}}
 
 
 def main(argv=None):
@@ -120,10 +117,8 @@ def main(argv=None):
     truth = {n: params.prior_value(true, n) for n in FREE if n != "thrust_gain"} | {"thrust_gain": GAIN}
     est = {n: rep["parameters"][n]["value"] for n in FREE}
     rigid = np.asarray(params.rigid_diagonal(prior))
-    extra_dl = {f"_dl.{x}": params.prior_value(prior, f"damping_linear.{x}") for x in AXES}
-    d_true = derived(truth | {f"_dl.{x}": params.prior_value(true, f"damping_linear.{x}") for x in AXES},
-                     rigid, v_rms)
-    d_est = derived(est | extra_dl, rigid, v_rms)
+    d_true = derived(lambda n: truth[n] if n in truth else params.prior_value(true, n), rigid, v_rms)
+    d_est = derived(lambda n: est[n] if n in est else params.prior_value(prior, n), rigid, v_rms)
     rows = {}
     for n in FREE:
         r = rep["parameters"][n]

@@ -105,8 +105,8 @@ def _had_sensors(z) -> bool:
     return any(m in z and t in z and not np.array_equal(z[m], z[t]) for m, t in _TRUTH_OF.items())
 
 
-def _columns(name, cols, z, m_thrusters):
-    """The slice of array `name` a key takes (None: the key does not apply to this model)."""
+def _columns(cols, z, m_thrusters):
+    """The slice of its array a key takes (None: the key does not apply to this model)."""
     if not isinstance(cols, str):
         return cols
     m = m_thrusters if m_thrusters is not None else (z["thrust"].shape[1] if "thrust" in z else 0)
@@ -128,7 +128,7 @@ def _from_trajectory(path, z, n_joints, m_thrusters) -> Experiment:
     if sensed:
         keys.update({f"{k}.true": (a, None) for k, a in TRUE.items()})
     keys["qd"] = ("qd", None)
-    keys.update({k: (a, _columns(a, c, z, m_thrusters)) for k, (a, c) in INPUTS.items()})
+    keys.update({k: (a, _columns(c, z, m_thrusters)) for k, (a, c) in INPUTS.items()})
     sigs = {}
     for key, (name, cols) in keys.items():
         if name not in z or (key in INPUTS and cols is None):

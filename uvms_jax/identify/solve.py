@@ -62,7 +62,7 @@ def _bounds(pb: shooting.Problem):
 
 def fit(pb: shooting.Problem, u0, loss="l2", k=1.345, max_iter=60, xtol=1e-12, ftol=1e-15, lam0=1e-3,
         warmup=0, max_log_step=1.0, ptol=1e-12, iter_limit=None) -> Result:
-    """LM from θ = u0 (P,) (unconstrained) and δ = 0 (or from z = [θ; δ] = u0 (P + S d,)); stops when a step moves no entry of z by
+    """LM from θ = u0 (P,) (unconstrained) and δ = 0; stops when a step moves no entry of z by
     more than xtol (1 + |z|), or an accepted step lowers the cost by less than ftol × cost, or,
     after an accepted step with λ ≤ 1 (a near Gauss–Newton step), the next step's predicted
     decrease is below ptol × cost (at cost c the optimum is then within √(2 ptol c) standard
@@ -75,8 +75,7 @@ def fit(pb: shooting.Problem, u0, loss="l2", k=1.345, max_iter=60, xtol=1e-12, f
     left once a parameter has run towards 0)."""
     P, D = pb.n_params, pb.n_params + pb.n_segments * pb.n_local
     lo, hi = _bounds(pb)
-    z0 = u0 if u0.shape[0] == D else jnp.concatenate([u0, jnp.zeros(D - P, u0.dtype)])    # z = [θ; δ] given
-    z0 = jnp.clip(z0, lo, hi)
+    z0 = jnp.clip(jnp.concatenate([u0, jnp.zeros(D - P, u0.dtype)]), lo, hi)
     fm_all = jnp.concatenate([pb.free, jnp.ones(D - P, u0.dtype)]) > 0
     fm_delta = jnp.concatenate([jnp.zeros(P, bool), jnp.ones(D - P, bool)])
     is_log = jnp.concatenate([jnp.asarray(pb.log, bool), jnp.zeros(D - P, bool)])
