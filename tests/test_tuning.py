@@ -188,6 +188,28 @@ def test_forward_gradient_matches_finite_differences(cli_problem):
     assert bool(finite) and float(gnorm) == pytest.approx(np.linalg.norm(g), rel=1e-12) and np.all(np.abs(fd) > 0)
 
 
+def test_the_saved_trace_of_the_tuning_loss_loads_and_gives_its_results(cli_problem, tmp_path, monkeypatch):
+    """`sweeps/engine/trace_cache.py` on a real tuning program (the CLI problem's loss): it
+    exports (no callback or effect stops `jax.export`), gives the jitted loss's (L, aux) bit for
+    bit (float64), and the file loads back as the same module for the same arguments (loading
+    it in `uvms tune` skips the trace: tests/test_trace_cache.py; not compiled twice here)."""
+    from sweeps.engine import trace_cache
+    tun, _, _, _, m0, loss = cli_problem
+    monkeypatch.setattr(trace_cache, "directory", lambda: tmp_path)
+    args = (jnp.asarray(tun.space.theta0), tun.data(), jnp.asarray(tun.objective.weights), jnp.ones(1),
+            jnp.asarray(m0))
+    want = jax.tree_util.tree_leaves(loss(*args))
+    got = jax.tree_util.tree_leaves(trace_cache.compiled(loss.jitted, args, ("loss", "test"))(*args))
+    assert len(got) == len(want) and all(np.array_equal(np.asarray(a), np.asarray(b), equal_nan=True)
+                                         for a, b in zip(got, want))
+    (path,) = tmp_path.glob("trace-*-cache")
+    exported, out_tree = trace_cache._load(path)
+    leaves, in_tree = jax.tree_util.tree_flatten(args)
+    assert path.name == f"trace-{trace_cache.file_key(('loss', 'test'), in_tree, leaves, None)}-cache"
+    assert out_tree == jax.tree_util.tree_structure(loss(*args))
+    assert [(a.shape, a.dtype) for a in exported.in_avals] == [(x.shape, x.dtype) for x in leaves]
+
+
 def test_time_limit_counts_the_steps_after_the_first_and_says_so(cli_problem):
     """The first step compiles and is not counted: a zero limit still runs it and stops after
     it, on the time limit."""

@@ -20,10 +20,12 @@ compile-bound (`compile_options.fast`); CMA-ES's population program runs long ba
 keeps XLA's defaults. Benchmarks that count compilation run each
 method in a fresh process (benchmarks/tune_clock.py).
 
-The step programs are `Prepared`: compiled ahead of time per argument shape (`jit(...).lower(
+Every program is `Prepared`: compiled ahead of time per argument shape (`jit(...).lower(
 ...).compile()`), which `start` can do in a background thread while the main thread compiles
 and evaluates something else (the starting loss); a call waits for that compile, then runs
-the compiled executable. The results are those of the jitted function (the same program)."""
+the compiled executable. The results are those of the jitted function (the same program).
+With the persistent cache on, a program of built-in controllers also keeps its trace on disk
+(`trace_cache.py`), so that a second run loads the lowered program instead of tracing it."""
 
 from __future__ import annotations
 
@@ -49,10 +51,18 @@ def _avals(args) -> tuple:
 class Prepared:
     """A jitted function compiled ahead of time per argument shape (module notes)."""
 
-    def __init__(self, jitted):
-        self.jitted = jitted
+    def __init__(self, jitted, saved=None, compiler_options: dict | None = None):
+        """`saved`: the key of its trace on disk (`trace_cache`; None: traced every run);
+        `compiler_options`: those `jitted` was made with."""
+        self.jitted, self.saved, self.options = jitted, saved, compiler_options
         self._compiled: dict = {}
         self._pending: dict = {}
+
+    def _compile(self, args):
+        if self.saved is None:
+            return self.jitted.lower(*args).compile()
+        from .trace_cache import compiled
+        return compiled(self.jitted, args, self.saved, self.options)
 
     def start(self, *args):
         """Compile for these arguments (arrays or jax.ShapeDtypeStruct) in a background thread;
@@ -66,7 +76,7 @@ class Prepared:
 
         def work():
             try:
-                fut.set_result(self.jitted.lower(*args).compile())
+                fut.set_result(self._compile(args))
             except BaseException as e:          # handed to the call that waits for it
                 fut.set_exception(e)
         # a daemon thread: a command that stops on an error before its first step exits at once
@@ -84,7 +94,7 @@ class Prepared:
         key = _avals(args)
         if key not in self._compiled:
             fut = self._pending.pop(key, None)
-            self._compiled[key] = fut.result() if fut is not None else self.jitted.lower(*args).compile()
+            self._compiled[key] = fut.result() if fut is not None else self._compile(args)
         return self._compiled[key]
 
     def __call__(self, *args):
@@ -109,6 +119,13 @@ def _get(key, build):
     return _PROGRAMS[key]
 
 
+def _prepared(key, missions, make, options):
+    """The `Prepared` program `make()` (a jitted function, made with `options`) under `key`,
+    its trace kept on disk where every controller is built-in (`trace_cache` notes)."""
+    saved = key if all(m.controller_source == "built-in" for m in missions) else None
+    return _get(key, lambda: Prepared(make(), saved, options))
+
+
 def opt_settings(cfg) -> tuple:
     """The arguments of `gradient.optimizer` in a tune run's settings (part of its step's key)."""
     return tuple(cfg[k] for k in ("lr", "steps", "optimizer", "schedule", "clip"))
@@ -121,19 +138,21 @@ def step(missions, tuning, opt, settings: tuple, mode: str, checkpoint: int, mul
     from tuning import gradient
     make = gradient.make_multistep if multi else gradient.make_step
     key = ("multistep" if multi else "step", structure(missions, tuning), tuple(settings), mode, int(checkpoint))
-    return _get(key, lambda: Prepared(make(tuning, opt, mode, checkpoint, compiler_options=fast())))
+    return _prepared(key, missions, lambda: make(tuning, opt, mode, checkpoint, compiler_options=fast()), fast())
 
 
 def loss(missions, tuning):
     """`gradient.make_loss(tuning)`: the smooth loss alone."""
     from tuning import gradient
-    return _get(("loss", structure(missions, tuning)), lambda: gradient.make_loss(tuning, compiler_options=fast()))
+    return _prepared(("loss", structure(missions, tuning)), missions,
+                     lambda: gradient.make_loss(tuning, compiler_options=fast()), fast())
 
 
 def batch_loss(missions, tuning):
     """`baselines.make_batch_loss(tuning)`: the loss of a population (vmap over θ)."""
     from tuning import baselines
-    return _get(("batch_loss", structure(missions, tuning)), lambda: baselines.make_batch_loss(tuning))
+    return _prepared(("batch_loss", structure(missions, tuning)), missions, lambda: baselines.make_batch_loss(tuning),
+                     None)
 
 
 def holdout(mission, prob):
@@ -142,4 +161,5 @@ def holdout(mission, prob):
     from tuning.evaluate import evaluate
     key = ("holdout", mission.controller_name, mission.planner is not None,
            sensor_structure(mission.sensors, mission.scenario.dt))
-    return _get(key, lambda: jax.jit(lambda v, d: evaluate(prob, v, d), compiler_options=fast()))
+    return _prepared(key, [mission], lambda: jax.jit(lambda v, d: evaluate(prob, v, d), compiler_options=fast()),
+                     fast())
