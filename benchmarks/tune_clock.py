@@ -13,12 +13,15 @@ programs; within a run the methods go one after the other (gradient, then the ba
     clock.json             per method over the repeats: median and range of the wall time, the
                            final best loss and the held-out loss of its best gains; and, per
                            baseline, the gradient's time to reach its final best loss and that
-                           time over the baseline's wall time
+                           time over the baseline's wall time; with --baseline-seconds S among
+                           the flags, "budgets": each method's held-out loss at S/4, S/2 and S
     clock.png              best loss against wall time (median of the repeats, the range
                            shaded) and against rollouts
 
-Example (S2 at the defaults, 3 runs; ~10 min each on the 2-core CPU):
+Example (S2 at the defaults, 3 runs; ~10 min each on the 2-core CPU; with the table at equal
+budgets of 60, 120 and 240 s, ~15 min each):
     python benchmarks/tune_clock.py --repeats 3 -- --scenario S2
+    python benchmarks/tune_clock.py --repeats 3 -- --scenario S2 --baseline-seconds 240
 """
 
 from __future__ import annotations
@@ -98,6 +101,10 @@ def summarise(runs, flags) -> dict:
             out["methods"][m]["gradient_time_to_reach"] = _stats([x["gradient_time_to_reach"] for x in reps])
             out["methods"][m]["gradient_time_fraction"] = _stats([x["gradient_time_fraction"] for x in reps])
             out["methods"][m]["gradient_reached"] = sum(x["gradient_time_to_reach"] is not None for x in reps)
+    if runs and all("budgets" in r["report"] for r in runs):          # --baseline-seconds: equal budgets
+        out["budgets"] = {b: {m: {k: _stats([r["report"]["budgets"][b][m][k] for r in runs])
+                                  for k in ("holdout_loss", "best_loss", "time_s")} for m in METHODS}
+                          for b in runs[0]["report"]["budgets"]}
     return out
 
 

@@ -72,3 +72,68 @@ def test_a_program_compiled_in_the_background_gives_the_jitted_results():
     assert len(prog._compiled) == 1 and not prog._pending and prog.ready(theta, state, w)
     other = prog(jnp.linspace(0.0, 1.0, 7), state, w)             # another shape: compiled on the call
     assert other[0].shape == (7,) and len(prog._compiled) == 2
+
+
+def test_the_auto_adjoint_bound_follows_the_loss_cotangent():
+    """--adjoint-clip auto: 130 · Σw / S (⌈α S⌉ under CVaR: a tail seed's cotangent); a number
+    is the bound itself, None the exact gradient; anything else is refused."""
+    from tuning.objective import AUTO_ADJOINT, Objective
+    from tuning.params import TuningError
+    w = jnp.asarray([1.0] * 6 + [0.0, 0.0])
+    assert float(Objective(adjoint_clip="auto").adjoint_bound(w, 8)) == pytest.approx(AUTO_ADJOINT * 6 / 8)
+    assert float(Objective(adjoint_clip="auto").adjoint_bound(2 * w, 16)) == pytest.approx(AUTO_ADJOINT * 12 / 16)
+    cvar = Objective(adjoint_clip="auto", risk="cvar", cvar_alpha=0.25)
+    assert float(cvar.adjoint_bound(w, 10)) == pytest.approx(AUTO_ADJOINT * 6 / 3)       # ⌈2.5⌉ = 3 tail seeds
+    assert Objective(adjoint_clip=100.0).adjoint_bound(w, 8) == 100.0
+    assert Objective().adjoint_bound(w, 8) is None
+    for bad in ("sometimes", -1.0, math.inf, True):
+        with pytest.raises(TuningError):
+            Objective(adjoint_clip=bad)
+
+
+def _fake_cma(times, per_gen=32):
+    """A stand-in for baselines.cma_es: generations at the given seconds, `per_gen` rollouts
+    each, the loss falling by one per generation, honouring `budget` as the real one does."""
+    def gen(*args, budget, **kw):
+        for g, t in enumerate(times):
+            if (g + 1) * per_gen > budget:
+                return
+            yield {"generation": g, "rollouts": (g + 1) * per_gen, "best_loss": 100.0 - g,
+                   "best_theta": np.full(2, float(g)), "time_s": t}
+    return gen
+
+
+def test_baselines_run_past_their_rollout_budget_for_the_equal_budget_table(monkeypatch):
+    """--baseline-seconds S: a baseline goes on past its rollout budget until S seconds; its
+    wall time stays the rollout budget's (its last record within it); without S it stops at
+    the budget."""
+    from sweeps.commands import tune_report
+    from tuning import baselines
+    monkeypatch.setattr(baselines, "cma_es", _fake_cma([10, 20, 30, 40, 50, 60, 70]))
+    cfg = {"baseline_seconds": None, "population": 16, "seed": 0}
+    recs, wall = tune_report._baseline("cmaes", (), 64, cfg, np.float32)
+    assert [r["rollouts"] for r in recs] == [32, 64]
+    recs, wall = tune_report._baseline("cmaes", (), 64, {**cfg, "baseline_seconds": 45.0}, np.float32)
+    assert [r["time_s"] for r in recs] == [10, 20, 30, 40, 50] and wall == 20
+
+
+def test_equal_budgets_hold_out_each_method_s_best_gains_when_its_budget_ran_out(monkeypatch):
+    from sweeps.commands import tune_report
+    seen = []
+
+    def heldout(missions, holdout, gain_sets, weights):
+        seen.extend(gain_sets)
+        return [(float(g[0]), 0) for g in gain_sets]
+    monkeypatch.setattr(tune_report, "heldout_losses", heldout)
+    space = type("S", (), {"gains": staticmethod(lambda th: np.asarray(th))})()
+    timed = {"gradient": [(50.0, 9.0, np.array([7.0, 0.0])), (100.0, 5.0, np.array([3.0, 0.0]))],
+             "cmaes": [(30.0, 12.0, np.array([11.0, 0.0])), (80.0, 10.0, np.array([8.0, 0.0])),
+                       (200.0, 6.0, np.array([4.0, 0.0]))]}
+    out = tune_report.equal_budgets({"baseline_seconds": 160.0, "weights": None}, None, None, space, timed,
+                                    np.float32)
+    assert sorted(out) == ["160", "40", "80"]
+    assert out["40"]["gradient"]["holdout_loss"] is None and out["40"]["cmaes"]["holdout_loss"] == 11.0
+    assert out["80"]["gradient"] == {"time_s": 50.0, "best_loss": 9.0, "holdout_loss": 7.0, "holdout_diverged": 0}
+    assert out["80"]["cmaes"]["holdout_loss"] == 8.0                # its record at 80 s counts
+    assert out["160"]["gradient"]["holdout_loss"] == 3.0 and out["160"]["cmaes"]["holdout_loss"] == 8.0
+    assert len(seen) == 5

@@ -48,6 +48,12 @@ from .params import GainSpace, TuningError
 
 DEFAULT_WEIGHTS = (1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.0, 0.0)
 RISKS = ("mean", "cvar")
+# "auto" adjoint clip: the adjoint norm allowed per unit of a rollout's loss cotangent ‖w‖₁/S.
+# At the paper's gains on S2 ‖λ‖ stays within 2.4-78 per seed with unit weights on J1..J6
+# (‖w‖₁ = 6): at most 13 per unit (benchmarks/adjoint_norm.py). 10x that leaves the healthy
+# range exact and bounds the exponential growth where the loop chatters (docs/howto/tune.md);
+# on S2 with 8 seeds it is 97.5, the --adjoint-clip 100 measured there.
+AUTO_ADJOINT = 130.0
 SOFTNESS = 0.01       # relative soft-min width of the margins inside the penalty (reports are exact)
 
 
@@ -57,7 +63,8 @@ class Objective:
     with cvar_alpha; stability_weight μ, margin_fraction ρ, r_max (None: 2 sqrt(ε_Θ)),
     eps_theta ε_Θ, sharpness k of the hinge; divergence_factor D. adjoint_clip: a bound on
     the norm of each rollout's adjoint per period in reverse mode (`uvms_jax.adjoint`; it
-    changes the gradient where it acts, never the loss; None: the exact gradient)."""
+    changes the gradient where it acts, never the loss; None: the exact gradient; "auto":
+    scaled from each rollout's loss cotangent, `adjoint_bound`)."""
     weights: tuple = DEFAULT_WEIGHTS
     risk: str = "mean"
     cvar_alpha: float = 0.25
@@ -86,8 +93,21 @@ class Objective:
             raise TuningError(f"margin_fraction must be in [0, 1), got {self.margin_fraction}")
         if self.r_max is not None and not (math.isfinite(self.r_max) and self.r_max > 0):
             raise TuningError(f"r_max must be a positive number, got {self.r_max}")
-        if self.adjoint_clip is not None and not (math.isfinite(self.adjoint_clip) and self.adjoint_clip > 0):
-            raise TuningError(f"adjoint_clip must be a positive number, got {self.adjoint_clip}")
+        clip = self.adjoint_clip
+        if clip is not None and clip != "auto" and not (isinstance(clip, (int, float)) and not isinstance(clip, bool)
+                                                        and math.isfinite(clip) and clip > 0):
+            raise TuningError(f"adjoint_clip must be a positive number or 'auto', got {clip!r}")
+
+    def adjoint_bound(self, weights, seeds: int):
+        """The bound on a rollout's adjoint norm per period: `adjoint_clip` itself, None (the
+        exact gradient), or for "auto" AUTO_ADJOINT · ‖w‖₁ / S_eff. A rollout's adjoint starts
+        from its loss cotangent ∂L/∂J_s = w / S_eff (S_eff = S seeds for the mean, ⌈α S⌉ for
+        CVaR: the most a tail seed gets), and the whole backward pass scales with it, so the
+        bound follows the weights, the seed count and the risk. weights (8,) may be traced."""
+        if self.adjoint_clip != "auto":
+            return self.adjoint_clip
+        s_eff = seeds if self.risk == "mean" else max(math.ceil(self.cvar_alpha * seeds), 1)
+        return AUTO_ADJOINT * jnp.sum(jnp.abs(jnp.asarray(weights))) / s_eff
 
     @property
     def r_bound(self) -> float:
@@ -205,8 +225,9 @@ class Tuning:
         obj = self.objective
         total, Jm, div = 0.0, [], []
         for j, (prob, d) in enumerate(zip(self.problems, data)):
+            seeds = jax.tree_util.tree_leaves(d.dists)[0].shape[0]
             J, dv = rollouts(self.space, prob, theta, d, smooth=True, checkpoint=checkpoint,
-                             adjoint_clip=obj.adjoint_clip)
+                             adjoint_clip=obj.adjoint_bound(weights, seeds))
             L = seed_losses(J, dv, weights, l_ref[j], obj.divergence_factor)
             total = total + aggregate(L, obj.risk, obj.cvar_alpha)
             ok = (~dv)[:, None]

@@ -73,11 +73,13 @@ def _setup(args, cfg, say):
                                GainOption(tie=cfg["tie"]), spec=missions[0].spec)
         objective = Objective(weights=tuple(cfg["weights"]), risk=cfg["risk"], cvar_alpha=cfg["cvar_alpha"],
                               stability_weight=cfg["stability_weight"], margin_fraction=cfg["margin_fraction"],
-                              r_max=cfg["r_max"], eps_theta=cfg["eps_theta"], adjoint_clip=cfg["adjoint_clip"])
+                              r_max=cfg["r_max"], eps_theta=cfg["eps_theta"],
+                              adjoint_clip=None if cfg["adjoint_clip"] == "auto" and cfg["mode"] != "reverse"
+                              else cfg["adjoint_clip"])             # auto: reverse mode's default
         opt = gradient.optimizer(cfg["lr"], cfg["steps"], cfg["optimizer"], cfg["schedule"], cfg["clip"])
         if cfg["mode"] not in gradient.MODES:
             raise TuningError(f"unknown gradient mode {cfg['mode']!r} (choose from {', '.join(gradient.MODES)})")
-        if cfg["adjoint_clip"] is not None and cfg["mode"] != "reverse":
+        if cfg["adjoint_clip"] not in (None, "auto") and cfg["mode"] != "reverse":
             raise TuningError("--adjoint-clip bounds the adjoint of reverse mode: drop it or use --mode reverse")
     except TuningError as e:
         raise UsageError(str(e)) from None

@@ -43,10 +43,9 @@ def add_parser(sub):
     t.add_argument("--seed", type=int, default=None, help="first tuning seed (default 0)")
     t.add_argument("--steps", type=int, default=None, help="optimiser steps at most (default 60)")
     t.add_argument("--lr", type=float, default=None,
-                   help="learning rate in log-gain space (default 0.1: about 10 %% per step; on S2, "
-                        "0.2 reaches the default's final loss in 21 steps instead of 60, 0.3 passes "
-                        "CMA-ES's loss in 8 steps instead of 18 but ends higher unless --adjoint-clip "
-                        "bounds the adjoint: docs/howto/tune.md, 'Tuners on the clock')")
+                   help="learning rate in log-gain space (default 0.3: about 35 %% per step at first, "
+                        "decaying to 0.03; with the default --adjoint-clip auto it passes CMA-ES's loss on "
+                        "S2 in 10 steps where 0.1 took 18; docs/howto/tune.md, 'Tuners on the clock')")
     t.add_argument("--optimizer", default=None, help="adam (default) | sgd")
     t.add_argument("--schedule", default=None, help="cosine (default, to lr/10) | exponential | constant")
     t.add_argument("--clip", type=float, default=None, help="gradient global-norm clip (default 1)")
@@ -69,12 +68,7 @@ def add_parser(sub):
                         "default: no limit). report.json says why the loop stopped")
     _multistart_flags(t)
     t.add_argument("--holdout", type=int, default=None, help="held-out seeds of the final report (default 64)")
-    t.add_argument("--baselines", default=None,
-                   help="also run random,cmaes (either or both) at the same loss and budget (default: none)")
-    t.add_argument("--budget-factor", type=float, default=None,
-                   help="baseline rollouts = this x the gradient run's (default 5)")
-    t.add_argument("--population", type=int, default=None,
-                   help="baseline candidates per generation (default 16, at least 4)")
+    _baseline_flags(t)
     t.add_argument("--pareto", type=int, default=None,
                    help="K > 1: tracking vs J8 front of K weights (default 0: off)")
     t.add_argument("--uncertainty", default=None, metavar="FILE",
@@ -113,14 +107,31 @@ def _gradient_flags(t):
                         "L forward sweeps)")
     t.add_argument("--no-checkpoint", dest="checkpoint", action="store_const", const=0,
                    help="the same as --checkpoint 0 (most memory)")
-    t.add_argument("--adjoint-clip", type=float, default=None, metavar="X",
+    t.add_argument("--adjoint-clip", default=None, metavar="X|auto|off",
                    help="reverse mode: clip the norm of each rollout's adjoint (the cotangent of the scan "
                         "carry) to X at every control period, so that an adjoint growing exponentially "
                         "backward through a chattering loop stays finite instead of overflowing to NaN; "
-                        "where it acts the step follows a biased gradient. A lane's adjoint starts from the "
-                        "loss's cotangent (1/seeds of one seed's): on S2 with 8 seeds, 100 acts only where "
-                        "the loop expands, and --lr 0.3 --adjoint-clip 100 ends lower than the defaults "
-                        "(default: off, the exact gradient; docs/howto/tune.md, 'Tuners on the clock')")
+                        "where it acts the step follows a biased gradient, where the adjoint stays below X "
+                        "it is exact. auto (default): X = 130 x sum(weights) / seeds, the rollout's loss "
+                        "cotangent times 10x the adjoint's largest norm at the paper's gains on S2 (97.5 "
+                        "on S2 at 8 seeds: acts only where the loop expands; with --risk cvar, "
+                        "ceil(alpha x seeds) in place of seeds); off: the exact gradient; forward mode "
+                        "takes no clip (docs/howto/tune.md, 'Tuners on the clock')")
+
+
+def _baseline_flags(t):
+    t.add_argument("--baselines", default=None,
+                   help="also run random,cmaes (either or both) at the same loss and budget (default: none)")
+    t.add_argument("--baseline-seconds", type=float, default=None, metavar="S",
+                   help="the baselines run at least S seconds each, past their rollout budget, and the "
+                        "report compares every method at equal wall-clock budgets S/4, S/2 and S: the "
+                        "held-out loss of its best gains when each budget ran out (report.json "
+                        "baselines.budgets; their final loss, for the time-to-reach figures, stays the "
+                        "one at the rollout budget; default: off)")
+    t.add_argument("--budget-factor", type=float, default=None,
+                   help="baseline rollouts = this x the gradient run's (default 5)")
+    t.add_argument("--population", type=int, default=None,
+                   help="baseline candidates per generation (default 16, at least 4)")
 
 
 def _multistart_flags(t):

@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from ..columns import J_NAMES
+from ..columns import J_NAMES, param_columns
 from ..output import write_json
 from ..plots import baselines_figure, pareto_figure, tune_history
 from ..progress import Progress
@@ -181,15 +181,17 @@ def run_baselines(cfg, missions, tuning, holdout, data, w, l_ref, m0, history, p
             for h, x, b, t in zip(history, grad_x, grad_best, grad_t)]
     batch_loss = tuning_programs.batch_loss(missions, tuning)
     args = (tuning, batch_loss, data, w, jnp.asarray(l_ref, dtype), jnp.asarray(m0, dtype))
-    best = {}
+    best, timed = {}, {"gradient": _gradient_timed(tuning.space, history, grad_t)}
     for method in cfg["baselines"]:
         budget = int(cfg["budget_factor"] * (len(history) * per_eval + rollouts0))
         with Progress(say).phase(f"{method}: {budget} rollouts of the same loss (the population program "
                                  "compiles on first use)"):
-            recs, wall = _baseline(method, args, budget, cfg, dtype)
-        xs, ys, ts = ([r[k] for r in recs] for k in ("rollouts", "best_loss", "time_s"))
-        rows += [[method, r["generation"], r["rollouts"], r["best_loss"], r["time_s"]] for r in recs]
-        curves[method] = (xs, ys, ts)
+            every, wall = _baseline(method, args, budget, cfg, dtype)
+        rows += [[method, r["generation"], r["rollouts"], r["best_loss"], r["time_s"]] for r in every]
+        curves[method] = tuple([r[k] for r in every] for k in ("rollouts", "best_loss", "time_s"))
+        timed[method] = [(r["time_s"], r["best_loss"], r["best_theta"]) for r in every]
+        recs = [r for r in every if r["rollouts"] <= budget]         # the rollout budget's run
+        xs, ys = [r["rollouts"] for r in recs], [r["best_loss"] for r in recs]
         final = ys[-1] if ys else math.nan
         i = next((i for i, b in enumerate(grad_best) if b <= final), None)
         hit, hit_t = (grad_x[i], float(grad_t[i])) if i is not None else (None, None)
@@ -208,19 +210,67 @@ def run_baselines(cfg, missions, tuning, holdout, data, w, l_ref, m0, history, p
     summary["gradient"] = {"final_best_loss": float(grad_best[-1]) if len(grad_best) else math.nan,
                            "rollouts": len(history) * per_eval + rollouts0,
                            "wall_s": float(grad_t[-1]) if len(grad_t) else 0.0, "before_first_step_s": pre_s}
+    if cfg["baseline_seconds"]:
+        summary["budgets"] = equal_budgets(cfg, missions, holdout, tuning.space, timed, dtype)
     write_csv(out / "baselines.csv", ["method", "generation", "rollouts", "best_loss", "time_s"], rows)
     baselines_figure(out, curves)
     return summary
 
 
+def _gradient_timed(space, history, grad_t):
+    """[(seconds from the method's start, best loss so far, best θ so far)] per gradient step
+    (θ rebuilt from history's gain columns: the point whose loss the row records)."""
+    from tuning.params import _inverse
+    labels = param_columns(space.labels())
+    out, best, best_theta = [], math.inf, None
+    for h, t in zip(history, grad_t):
+        if math.isfinite(h["loss"]) and h["loss"] < best:
+            best = h["loss"]
+            best_theta = np.array([_inverse(float(h[c]), g) for c, g in zip(labels, space.groups)])
+        out.append((float(t), best, best_theta))
+    return out
+
+
+def equal_budgets(cfg, missions, holdout, space, timed, dtype) -> dict:
+    """{budget seconds: {method: {"time_s", "best_loss", "holdout_loss", "holdout_diverged"}}}
+    at budgets S/4, S/2, S (S = --baseline-seconds): each method's best gains when the budget
+    ran out (its last record by then; null before its first), held out on the report's seeds."""
+    import jax.numpy as jnp
+    S = float(cfg["baseline_seconds"])
+    picks = []                                              # (budget, method, time, best loss, θ)
+    for b in (S / 4, S / 2, S):
+        for method, recs in timed.items():
+            done = [r for r in recs if r[0] <= b and r[2] is not None]
+            picks.append((b, method) + (done[-1] if done else (None, None, None)))
+    found = [p for p in picks if p[4] is not None]
+    held = heldout_losses(missions, holdout, [space.gains(jnp.asarray(p[4], dtype)) for p in found], cfg["weights"])
+    scores = dict(zip([(p[0], p[1]) for p in found], held))
+    out = {}
+    for b, method, t, loss, _ in picks:
+        h = scores.get((b, method))
+        out.setdefault(f"{b:g}", {})[method] = {"time_s": t, "best_loss": loss,
+                                                "holdout_loss": h[0] if h else None,
+                                                "holdout_diverged": h[1] if h else None}
+    return out
+
+
 def _baseline(method, args, budget, cfg, dtype):
     """(records, wall seconds) of one gradient-free method run from the start (the first
-    generation compiles the population program unless this process has it)."""
+    generation compiles the population program unless this process has it). With
+    --baseline-seconds S it goes on past the rollout budget until S seconds; the wall time is
+    then the rollout budget's (its last record's time)."""
     from tuning import baselines
     gen = baselines.random_search if method == "random" else baselines.cma_es
-    t0 = time.perf_counter()
-    recs = list(gen(*args, budget=budget, pop=cfg["population"], seed=cfg["seed"], dtype=dtype))
-    return recs, time.perf_counter() - t0
+    seconds = cfg["baseline_seconds"]
+    t0, recs = time.perf_counter(), []
+    for rec in gen(*args, budget=budget if not seconds else 2 ** 62, pop=cfg["population"], seed=cfg["seed"],
+                   dtype=dtype):
+        recs.append(rec)
+        if seconds and rec["rollouts"] >= budget and rec["time_s"] >= seconds:
+            break
+    within = [r for r in recs if r["rollouts"] <= budget]
+    wall = within[-1]["time_s"] if seconds and within else time.perf_counter() - t0
+    return recs, wall
 
 
 def heldout_losses(missions, holdout, gain_sets, weights):

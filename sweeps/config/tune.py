@@ -16,13 +16,13 @@ from .uncertainty import read_spec
 # flags that a [tune] table may set, with their defaults (None: required elsewhere / computed)
 DEFAULTS = {
     "scenario": "S2", "controller": "proposed", "gains": None, "duration": None, "seeds": 8, "seed": 0,
-    "steps": 60, "lr": 0.1, "optimizer": "adam", "schedule": "cosine", "clip": 1.0, "mode": "reverse",
+    "steps": 60, "lr": 0.3, "optimizer": "adam", "schedule": "cosine", "clip": 1.0, "mode": "reverse",
     "checkpoint": 1, "free": None, "tie": "axis", "weights": "J1=1,J2=1,J3=1,J4=1,J5=1,J6=1",
     "risk": "mean", "cvar_alpha": 0.25, "stability_weight": 10.0, "margin_fraction": 0.1, "r_max": None,
     "eps_theta": 1e8, "patience": 15, "time_limit": None, "holdout": 64, "baselines": "",
-    "budget_factor": 5.0, "population": 16, "pareto": 0, "uncertainty": None, "current_model": "fossen",
+    "budget_factor": 5.0, "baseline_seconds": None, "population": 16, "pareto": 0, "uncertainty": None, "current_model": "fossen",
     "control_dt": None, "substeps": None, "delay": None, "sensors": None, "starts": 1, "start_spread": 0.5,
-    "adjoint_clip": None, "mission": None, "params": None, "export_params": None, "params_format": "mp",
+    "adjoint_clip": "auto", "mission": None, "params": None, "export_params": None, "params_format": "mp",
     "firmware": "4.5", "line_search": False, "presearch": 0,
 }
 PRESEARCH_AUTO_CAP = 50      # --presearch auto: generations at most (it stops once the gradient is compiled)
@@ -61,7 +61,10 @@ def resolve(args) -> dict:
         v = cfg[k]
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
             raise UsageError(f"--{k.replace('_', '-')} must be a positive number, got {v!r}")
-    for k in ("duration", "time_limit", "r_max", "adjoint_clip"):
+    cfg["adjoint_clip"] = adjoint_clip(cfg["adjoint_clip"])
+    for k in ("duration", "time_limit", "r_max", "adjoint_clip", "baseline_seconds"):
+        if k == "adjoint_clip" and cfg[k] == "auto":
+            continue
         v = cfg[k]
         if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0)):
             raise UsageError(f"--{k.replace('_', '-')} must be a positive number, got {v!r}")
@@ -157,3 +160,17 @@ def gain_options(raw: dict, where) -> dict:
         out[name] = GainOption(tie=t.get("tie", "axis"), lower=t.get("min"), upper=t.get("max"),
                                transform=t.get("transform"))       # None: from the controller's spec
     return out
+
+
+def adjoint_clip(v):
+    """--adjoint-clip's setting: "auto", None for "off", else the number as given (checked
+    with the other positive numbers)."""
+    if isinstance(v, str):
+        t = v.strip().lower()
+        if t in ("auto", "off"):
+            return None if t == "off" else "auto"
+        try:
+            return float(t)
+        except ValueError:
+            raise UsageError(f"--adjoint-clip must be a positive number, auto or off, got {v!r}") from None
+    return v
