@@ -3,12 +3,13 @@ peak memory of the compiled programs (XLA's memory analysis: arguments + outputs
 
     python benchmarks/tune_cost.py [--duration 50] [--seeds 8[,16,...]] [--starts 1] [--repeats 3]
                                    [--tie axis] [--x64]
-                                   [--modes forward_loss,reverse_ckpt,reverse_ckpt2,reverse,forward_mode]
+                                   [--modes forward_loss,reverse_ckpt,reverse_ckpt2,reverse,forward_mode,reverse_clip]
 
 Prints one JSON object with one entry of "runs" per --seeds value (a comma-separated list
 measures the curve of a step's cost against the seeds): per program (forward loss; reverse
 without checkpoint, with one checkpoint per period (reverse_ckpt) or L nested levels
-(reverse_ckptL); forward mode), compile_s, median run_s over --repeats, ratio to the
+(reverse_ckptL); reverse_ckpt with `uvms tune`'s default --adjoint-clip auto (reverse_clip);
+forward mode), compile_s, median run_s over --repeats, ratio to the
 forward loss, and peak_bytes with its ratio to the forward loss; "per_rollout_s" is run_s
 over the rollouts of one evaluation (seeds x starts). --starts K evaluates K starting
 points in one vmapped program (multi-start descent: `tuning.gradient.make_multistep`). All
@@ -67,6 +68,7 @@ def measure(a, seeds):
     space = GainSpace.make(m.gains.vehicle, default=GainOption(tie=a.tie))
     dists = draws(m, seeds, 0, disturbance_spec(None, "tune_cost"))
     tun = Tuning(space, (problem_from_mission(m, dists),), Objective(), True)
+    clipped = Tuning(space, tun.problems, Objective(adjoint_clip="auto"), True)     # uvms tune's default
     th = jnp.asarray(space.starts(a.starts, 0.5) if a.starts > 1 else space.theta0, dtype)
     args = (tun.data(), jnp.asarray(tun.objective.weights, dtype), jnp.ones(1, dtype),
             margins_of(space, jnp.asarray(space.theta0, dtype), m.nominal.M_hat, 1e8))
@@ -78,10 +80,13 @@ def measure(a, seeds):
             f = gradient.value_and_grad(tun, "forward", False)
         elif name == "reverse":
             f = gradient.value_and_grad(tun, "reverse", 0)
+        elif name == "reverse_clip":                         # reverse_ckpt with --adjoint-clip auto
+            f = gradient.value_and_grad(clipped, "reverse", 1)
         elif name.startswith("reverse_ckpt"):                # reverse_ckpt = 1 level, reverse_ckptL = L levels
             f = gradient.value_and_grad(tun, "reverse", int(name[len("reverse_ckpt"):] or 1))
         else:
-            raise SystemExit(f"unknown program {name!r} (forward_loss, forward_mode, reverse, reverse_ckpt[L])")
+            raise SystemExit(f"unknown program {name!r} (forward_loss, forward_mode, reverse, reverse_ckpt[L], "
+                             "reverse_clip)")
         return jax.jit(f if a.starts == 1 else jax.vmap(f, in_axes=(0,) + (None,) * 4), compiler_options=fast())
 
     run = {"seeds": seeds, "parameters": space.size, "programs": {}}
