@@ -44,8 +44,9 @@ def add_parser(sub):
     t.add_argument("--steps", type=int, default=None, help="optimiser steps at most (default 60)")
     t.add_argument("--lr", type=float, default=None,
                    help="learning rate in log-gain space (default 0.3: about 35 %% per step at first, "
-                        "decaying to 0.03; with the default --adjoint-clip auto it passes CMA-ES's loss on "
-                        "S2 in 10 steps where 0.1 took 18; docs/howto/tune.md, 'Tuners on the clock')")
+                        "decaying to 0.03; with the default --adjoint-clip auto its loss on S2 is below 22.37 "
+                        "at step 8, where 0.1 gets there at step 18; docs/howto/tune.md, 'Tuners on the "
+                        "clock')")
     t.add_argument("--optimizer", default=None, help="adam (default) | sgd")
     t.add_argument("--schedule", default=None, help="cosine (default, to lr/10) | exponential | constant")
     t.add_argument("--clip", type=float, default=None, help="gradient global-norm clip (default 1)")
