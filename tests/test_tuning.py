@@ -188,25 +188,20 @@ def test_forward_gradient_matches_finite_differences(cli_problem):
     assert bool(finite) and float(gnorm) == pytest.approx(np.linalg.norm(g), rel=1e-12) and np.all(np.abs(fd) > 0)
 
 
-def test_the_saved_trace_of_the_tuning_loss_loads_and_gives_its_results(cli_problem, tmp_path, monkeypatch):
+def test_the_saved_trace_of_the_tuning_loss_exports_and_loads(cli_problem, tmp_path):
     """`sweeps/engine/trace_cache.py` on a real tuning program (the CLI problem's loss): it
-    exports (no callback or effect stops `jax.export`), gives the jitted loss's (L, aux) bit for
-    bit (float64), and the file loads back as the same module for the same arguments (loading
-    it in `uvms tune` skips the trace: tests/test_trace_cache.py; not compiled twice here)."""
+    exports (no callback or effect stops `jax.export`) and loads back with the arguments'
+    avals and the loss's output tree (tracing and lowering only; that a loaded program gives
+    the jitted outputs and skips the trace: tests/test_trace_cache.py)."""
     from sweeps.engine import trace_cache
     tun, _, _, _, m0, loss = cli_problem
-    monkeypatch.setattr(trace_cache, "directory", lambda: tmp_path)
     args = (jnp.asarray(tun.space.theta0), tun.data(), jnp.asarray(tun.objective.weights), jnp.ones(1),
             jnp.asarray(m0))
-    want = jax.tree_util.tree_leaves(loss(*args))
-    got = jax.tree_util.tree_leaves(trace_cache.compiled(loss.jitted, args, ("loss", "test"))(*args))
-    assert len(got) == len(want) and all(np.array_equal(np.asarray(a), np.asarray(b), equal_nan=True)
-                                         for a, b in zip(got, want))
-    (path,) = tmp_path.glob("trace-*-cache")
-    exported, out_tree = trace_cache._load(path)
     leaves, in_tree = jax.tree_util.tree_flatten(args)
-    assert path.name == f"trace-{trace_cache.file_key(('loss', 'test'), in_tree, leaves, None)}-cache"
-    assert out_tree == jax.tree_util.tree_structure(loss(*args))
+    path = tmp_path / "trace-test-cache"
+    assert trace_cache._export(loss.jitted.__wrapped__, in_tree, leaves, path) is not None
+    exported, out_tree = trace_cache._load(path)
+    assert out_tree == jax.tree_util.tree_structure(loss(*args))        # (compiled by the tests above)
     assert [(a.shape, a.dtype) for a in exported.in_avals] == [(x.shape, x.dtype) for x in leaves]
 
 
@@ -342,7 +337,7 @@ def run_cli(capsys, *argv):
 def test_cli_tune_writes_readable_outputs(capsys, tmp_path):
     out = tmp_path / "t"
     rc, so, err = run_cli(capsys, "tune", "--model", MODEL, "--duration", "0.2", "--seeds", "2", "--steps", "3",
-                          "--holdout", "3",
+                          "--holdout", "3", "--lr", "0.1",       # the golden gains were written at this rate
                           "--mode", "forward", "--free", "K_s,K_lambda", "--tie", "identity", "--out", str(out),
                           "--x64", "--baselines", "random,cmaes", "--budget-factor", "2", "--population", "4")
     assert rc == 0, err
@@ -350,7 +345,7 @@ def test_cli_tune_writes_readable_outputs(capsys, tmp_path):
         rows = list(csv.DictReader(f))
     assert len(rows) == 3 and {"loss", "J1", "margin_2", "r_star", "grad_norm", "K_s", "K_lambda"} <= set(rows[0])
     check_manifest_is_printed_job(["tune", "--model", MODEL, "--duration", "0.2", "--seeds", "2", "--steps", "3",
-                                   "--holdout", "3", "--mode", "forward", "--free", "K_s,K_lambda", "--tie", "identity",
+                                   "--holdout", "3", "--lr", "0.1", "--mode", "forward", "--free", "K_s,K_lambda", "--tie", "identity",
                                    "--x64", "--baselines", "random,cmaes", "--budget-factor", "2", "--population", "4"],
                                   out)
     rep = json.loads((out / "report.json").read_text())
