@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 import uvms_jax as U
-from conftest import check_golden, check_manifest_is_printed_job
+from conftest import check_golden, check_manifest_is_printed_job, slow
 from sweeps.engine.batch import draws
 from sweeps.cli import main
 from sweeps.config.gains import read_gains_file
@@ -414,6 +414,9 @@ def test_line_search_moves_only_where_the_loss_falls(cli_problem):
             assert b["loss"] == pytest.approx(a["loss"], rel=1e-12)
 
 
+@slow("~45 s of CI on the critical worker; --presearch is off by default, its CMA-ES is the baselines' "
+      "(test_cli_tune_writes_readable_outputs) and the background compile's bit-for-bit check is "
+      "tests/test_tuner_levers.py's")
 def test_cli_presearch_starts_the_descent_from_its_best_point(capsys, tmp_path):
     """--presearch 2 (the CLI tests' problem; --population 4: the baselines' population program,
     so nothing new compiles): two CMA-ES generations of 4 candidates before the descent, in the
